@@ -1,0 +1,11 @@
+# Table of contents: https://jupyterbook.org/en/stable/structure/toc.html
+format: jb-book
+root: book/intro
+parts:
+  - caption: The paper, chapter by chapter
+    numbered: true
+    chapters:
+      - file: book/01_kernel
+  - caption: Reference
+    chapters:
+      - file: book/bibliography

@@ -1,0 +1,75 @@
+"""Shared timing helpers of the benchmark scripts: warm-up, repeats, median, machine facts."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def median_seconds(work: Callable[[], object], repeats: int = 7, warmup: int = 1) -> float:
+    """Median wall-clock time of ``work()`` over ``repeats`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        work()
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        work()
+        samples.append(time.perf_counter() - start)
+    return statistics.median(samples)
+
+
+def machine() -> dict[str, str]:
+    """What the numbers were measured on."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": str(os.cpu_count()),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "date": date.today().isoformat(),
+    }
+
+
+def write_results(name: str, rows: list[dict], quick: bool) -> Path:
+    """Write ``rows`` with the machine description to ``results/<name>.json``.
+
+    A ``quick`` (smoke-test) run writes ``<name>.quick.json`` instead, so that it never
+    overwrites the full measurements the book reads.
+    """
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / (f"{name}.quick.json" if quick else f"{name}.json")
+    path.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2) + "\n")
+    return path
+
+
+def print_table(rows: list[dict]) -> None:
+    """Print ``rows`` (dicts with the same keys) as an aligned text table."""
+    keys = list(rows[0])
+    cells = [[_fmt(row[k]) for k in keys] for row in rows]
+    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
+    print("  ".join(k.ljust(w) for k, w in zip(keys, widths, strict=True)))
+    for c in cells:
+        print("  ".join(v.ljust(w) for v, w in zip(c, widths, strict=True)))
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.3g}"
+    return str(value)

@@ -1,0 +1,40 @@
+"""Companion package of the book *Neural operators for PDE backstepping*.
+
+The public API (see ``API.md`` of the project) is re-exported here: plants, kernel solvers,
+simulators, the paper's bounds and the learned operators.
+"""
+
+from .bounds import (
+    attraction_radius,
+    decay_rate,
+    epsilon_star,
+    feedback_epsilon_star,
+    kernel_sup_bound,
+    lipschitz_constant,
+    overshoot,
+    residual_bound,
+)
+from .kernels import backstepping_control, series_terms, solve_kernel
+from .plants import chebyshev_beta, pide_f
+from .simulate import Trajectory, kernel_controller, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Trajectory",
+    "attraction_radius",
+    "backstepping_control",
+    "chebyshev_beta",
+    "decay_rate",
+    "epsilon_star",
+    "feedback_epsilon_star",
+    "kernel_controller",
+    "kernel_sup_bound",
+    "lipschitz_constant",
+    "overshoot",
+    "pide_f",
+    "residual_bound",
+    "series_terms",
+    "simulate",
+    "solve_kernel",
+]

@@ -1,0 +1,174 @@
+"""Uniform grids on [0, 1]: validation, trapezoid weights and discrete convolution.
+
+Every solver of the package works on ``x = np.linspace(0, 1, n)``. The helpers here check
+that promise once, in one place, and provide the two discrete operations that the kernel
+equations are made of: the trapezoid rule and the trapezoid-rule convolution
+``(a * b)(x) = integral_0^x a(x - y) b(y) dy``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def check_grid(x: ArrayLike, *, min_points: int = 3) -> tuple[FloatArray, float]:
+    """Validate a uniform grid on [0, 1] and return it with its spacing.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Grid points; must be ``np.linspace(0, 1, n)`` up to rounding.
+    min_points : int
+        Smallest admissible ``n``.
+
+    Returns
+    -------
+    x : ndarray, shape (n,)
+        The grid as float64.
+    h : float
+        The spacing ``1 / (n - 1)``.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` is not one-dimensional, too short, not finite, or not uniform on [0, 1].
+    """
+    grid = np.asarray(x, dtype=np.float64)
+    if grid.ndim != 1:
+        raise ValueError(f"grid x must be one-dimensional, got shape {grid.shape}")
+    if grid.size < min_points:
+        raise ValueError(f"grid x needs at least {min_points} points, got {grid.size}")
+    if not np.all(np.isfinite(grid)):
+        raise ValueError("grid x contains non-finite values")
+    h = 1.0 / (grid.size - 1)
+    expected = np.linspace(0.0, 1.0, grid.size)
+    deviation = float(np.max(np.abs(grid - expected)))
+    if deviation > 1e-9 * max(1.0, h):
+        raise ValueError(
+            "grid x must be uniform on [0, 1] (np.linspace(0, 1, n)); "
+            f"it deviates from that by up to {deviation:.3g}"
+        )
+    return expected, h
+
+
+def check_values(values: ArrayLike, x: FloatArray, name: str) -> FloatArray:
+    """Validate samples of a function on the grid ``x``.
+
+    Parameters
+    ----------
+    values : array_like, shape (..., n)
+        Function values; the last axis runs over the grid.
+    x : ndarray, shape (n,)
+        A grid already checked by :func:`check_grid`.
+    name : str
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        The values as float64.
+
+    Raises
+    ------
+    ValueError
+        If the last axis does not match ``x`` or a value is not finite.
+    """
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim == 0 or array.shape[-1] != x.size:
+        raise ValueError(
+            f"{name} must have the grid's length {x.size} on its last axis, got shape {array.shape}"
+        )
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains non-finite values (NaN or inf)")
+    return array
+
+
+def trapezoid_weights(n: int, h: float) -> FloatArray:
+    """Weights ``w`` with ``sum(w * f) ~ integral_0^1 f`` by the trapezoid rule.
+
+    Parameters
+    ----------
+    n : int
+        Number of grid points.
+    h : float
+        Grid spacing.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        ``h`` inside, ``h / 2`` at both ends.
+    """
+    weights = np.full(n, h)
+    weights[[0, -1]] = h / 2
+    return weights
+
+
+def integrate(values: FloatArray, h: float) -> FloatArray:
+    """Trapezoid rule over the last axis of ``values``.
+
+    Parameters
+    ----------
+    values : ndarray, shape (..., n)
+        Function values on a uniform grid.
+    h : float
+        Grid spacing.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The integrals over [0, 1].
+    """
+    return values @ trapezoid_weights(values.shape[-1], h)
+
+
+def causal_product(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Truncated discrete convolution ``c_i = sum_{j <= i} a_{i-j} b_j`` over the last axis.
+
+    This is the product of the power series ``sum a_i z^i`` and ``sum b_i z^i`` modulo
+    ``z^n``, computed with real FFTs so that it costs O(n log n) per row and broadcasts
+    over leading axes.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (..., n)
+        Coefficient sequences (broadcastable leading shapes).
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        The first ``n`` coefficients of the product.
+    """
+    n = a.shape[-1]
+    size = 1 << (2 * n - 1).bit_length()
+    product = np.fft.irfft(np.fft.rfft(a, size) * np.fft.rfft(b, size), size)
+    return product[..., :n]
+
+
+def convolve(a: FloatArray, b: FloatArray, h: float) -> FloatArray:
+    """Trapezoid-rule convolution ``(a * b)(x_i) = integral_0^{x_i} a(x_i - y) b(y) dy``.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (..., n)
+        Samples on a uniform grid of spacing ``h`` (broadcastable leading shapes).
+    h : float
+        Grid spacing.
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        The convolution at every grid point (zero at ``x = 0``), second-order accurate
+        for smooth ``a`` and ``b``.
+
+    Notes
+    -----
+    The trapezoid rule on ``[0, x_i]`` weighs the two end points ``j = 0`` and ``j = i`` by
+    one half, so the result is the full discrete convolution minus half of the two end terms:
+    ``h * (sum_{j<=i} a_{i-j} b_j - (a_i b_0 + a_0 b_i) / 2)``.
+    """
+    full = causal_product(a, b)
+    ends = 0.5 * (a * b[..., :1] + a[..., :1] * b)
+    return h * (full - ends)
