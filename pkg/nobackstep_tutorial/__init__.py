@@ -16,11 +16,14 @@ from .bounds import (
 )
 from .kernels import backstepping_control, series_terms, solve_kernel
 from .plants import chebyshev_beta, pide_f
+from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "LearnedOperator",
+    "OutOfDistributionWarning",
     "Trajectory",
     "attraction_radius",
     "backstepping_control",
@@ -31,6 +34,7 @@ __all__ = [
     "kernel_controller",
     "kernel_sup_bound",
     "lipschitz_constant",
+    "load_pretrained",
     "overshoot",
     "pide_f",
     "residual_bound",
