@@ -10,15 +10,15 @@ from pathlib import Path
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def test_foundation_benchmark_quick_run() -> None:
+def test_kernel_benchmark_quick_run() -> None:
     result = subprocess.run(
-        [sys.executable, "bench_foundation.py", "--quick"],
+        [sys.executable, "bench_kernels.py", "--quick"],
         cwd=BENCHMARKS,
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert result.returncode == 0, result.stderr
-    assert "kernel (trapezoid)" in result.stdout
-    rows = json.loads((BENCHMARKS / "results" / "foundation.quick.json").read_text())["rows"]
+    assert "kernel, trapezoid" in result.stdout
+    rows = json.loads((BENCHMARKS / "results" / "kernels.quick.json").read_text())["rows"]
     assert all(row["seconds"] > 0 for row in rows)
