@@ -1,25 +1,62 @@
 # Set-up and the two everyday commands: `make book` and `make test`.
+#
+# Set-up is idempotent: each step is skipped when its result is already there.
+#   .venv               the Python environment with the package and its book/test dependencies
+#   book/_static/mathjax MathJax, from the npm registry, served by the book itself (offline math)
+#   chromium            Debian's headless browser, for the test that looks at the built pages
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+MATHJAX_VERSION := 3.2.2
+MATHJAX := book/_static/mathjax
+MATHJAX_STAMP := $(MATHJAX)/.mathjax-$(MATHJAX_VERSION)
+# The parts of MathJax's es5 bundle that tex-chtml.js loads (itself, its TeX extensions, the
+# CHTML fonts, the menu and the accessibility modules it offers).
+MATHJAX_PARTS := tex-chtml.js input output/chtml a11y ui sre
+# apt-get needs root; use sudo when not already root.
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+APT_INSTALL := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q
 
-.PHONY: install book test benchmarks data clean
+.PHONY: install mathjax browser book test benchmarks chapter-times clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-install: $(STAMP)
+$(MATHJAX_STAMP):
+	@command -v npm >/dev/null || { $(SUDO) apt-get update -q && $(APT_INSTALL) npm; }
+	rm -rf $(MATHJAX) .cache/mathjax
+	npm install --silent --no-audit --no-fund --prefix .cache/mathjax mathjax@$(MATHJAX_VERSION)
+	for part in $(MATHJAX_PARTS); do \
+		mkdir -p $(MATHJAX)/$$(dirname $$part) && \
+		cp -r .cache/mathjax/node_modules/mathjax/es5/$$part $(MATHJAX)/$$part || exit 1; \
+	done
+	cp .cache/mathjax/node_modules/mathjax/LICENSE $(MATHJAX)/LICENSE
+	touch $@
+
+## MathJax in book/_static/mathjax (npm), so that the built book renders math offline.
+mathjax: $(MATHJAX_STAMP)
+
+## Debian's Chromium, for tests/test_browser.py (installed only when missing).
+browser:
+	@command -v chromium >/dev/null || { $(SUDO) apt-get update -q && $(APT_INSTALL) chromium; }
+
+install: $(STAMP) mathjax browser
 
 ## Build the HTML book into _build/html, executing every chapter; warnings are errors.
-book: $(STAMP)
+book: $(STAMP) mathjax
 	$(BIN)/jupyter-book build . --warningiserror --nitpick --keep-going
 
-## Unit tests, ruff, every chapter under nbval, then the book build (-W -n) from those runs.
-test: $(STAMP)
+## Unit tests, ruff, every chapter under nbval, then the book build (-W -n) from those runs,
+## then headless Chromium on the built pages.
+test: $(STAMP) mathjax browser
 	$(BIN)/pytest
+
+## Execute every chapter once and record its wall time in benchmarks/results/chapter_times.json.
+chapter-times: $(STAMP)
+	$(BIN)/python benchmarks/chapter_times.py
 
 clean:
 	rm -rf _build

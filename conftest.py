@@ -3,19 +3,24 @@
 nbval only collects ``.ipynb`` files, and the repository keeps none. This collector reads a
 chapter with jupytext and hands its code cells to nbval's own cell items, so that every cell
 runs in one kernel and an assert that fails fails the test. When a chapter has run, its
-notebook, outputs included, is written to ``_build/executed/``; the book-build test then
-renders those notebooks instead of executing every chapter a second time.
+notebook, outputs included, is written to ``_build/executed/``; the session fixture
+``built_book`` then renders those notebooks instead of executing every chapter a second time,
+once for all the tests that look at the built book (the build itself, the browser checks).
 """
 
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 import jupytext
 import nbformat
 import pytest
+import yaml
 from nbval.plugin import IPyNbCell, IPyNbFile, find_comment_markers, find_metadata_tags
 
 ROOT = Path(__file__).parent
@@ -94,3 +99,65 @@ def pytest_configure(config):
 def executed_dir() -> Path:
     """Where executed chapter notebooks are written."""
     return EXECUTED
+
+
+def stage_book(stage: Path) -> None:
+    """Copy the book's sources to ``stage``, swapping in the executed notebooks.
+
+    A chapter that did not run cleanly in this session stays Markdown and is executed by the
+    build itself (myst-nb's ``auto`` mode), so a build test run on its own is meaningful too.
+    """
+    shutil.copytree(ROOT / "book", stage / "book", ignore=shutil.ignore_patterns("*.ipynb"))
+    for name in ("pkg", "data", "benchmarks"):
+        if (ROOT / name).exists():
+            (stage / name).symlink_to(ROOT / name)
+    shutil.copy(ROOT / "_toc.yml", stage / "_toc.yml")
+    config = yaml.safe_load((ROOT / "_config.yml").read_text())
+    config["execute"]["execute_notebooks"] = "auto"
+    (stage / "_config.yml").write_text(yaml.safe_dump(config))
+    for notebook in EXECUTED.glob("*.ipynb"):
+        chapter = stage / "book" / (notebook.stem + ".md")
+        if chapter.exists():
+            chapter.unlink()
+            shutil.copy(notebook, stage / "book" / notebook.name)
+
+
+@dataclass(frozen=True)
+class BuiltBook:
+    """The result of one ``jupyter-book build -W -n`` of the staged book."""
+
+    returncode: int
+    log: str
+    html: Path
+
+
+def toc_pages() -> list[str]:
+    """Every page of ``_toc.yml``, root first, as paths without suffix."""
+    toc = yaml.safe_load((ROOT / "_toc.yml").read_text())
+    return [toc["root"]] + [c["file"] for p in toc["parts"] for c in p["chapters"]]
+
+
+@pytest.fixture(scope="session")
+def built_book(tmp_path_factory) -> BuiltBook:
+    """Build the whole book once per session, after the chapters ran (``book_build`` tests)."""
+    base = tmp_path_factory.mktemp("book")
+    stage = base / "src"
+    stage.mkdir()
+    stage_book(stage)
+    jupyter_book = Path(sys.executable).with_name("jupyter-book")
+    result = subprocess.run(
+        [
+            str(jupyter_book),
+            "build",
+            str(stage),
+            "--warningiserror",
+            "--nitpick",
+            "--keep-going",
+            "--path-output",
+            str(base / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    return BuiltBook(result.returncode, result.stdout + result.stderr, base / "out/_build/html")

@@ -1,69 +1,89 @@
-"""The whole book builds with warnings as errors and nitpicky references.
+"""The whole book builds with warnings as errors and nitpicky references, and works offline.
 
-The build renders the chapter notebooks that the nbval tests of this session executed
-(``_build/executed``), so each chapter runs once per test session. A chapter that did not
-run cleanly here is executed by the build itself (myst-nb's ``auto`` mode), so this test
-is meaningful on its own too.
+The build (the session fixture ``built_book`` in ``conftest.py``) renders the chapter
+notebooks that the nbval tests of this session executed (``_build/executed``), so each
+chapter runs once per test session; a chapter that did not run cleanly is executed by the
+build itself. The browser tests (``tests/test_browser.py``) look at the same build.
 """
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-import sys
+import re
 from pathlib import Path
 
 import pytest
-import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-EXECUTED = ROOT / "_build" / "executed"
+import nobackstep_tutorial
+from conftest import ROOT, BuiltBook, is_chapter_notebook, toc_pages
+
+REMOTE_ASSET = re.compile(r"""<(?:script|link|img)\b[^>]*\b(?:src|href)=["'](?:https?:)?//""", re.I)
+MATHJAX_SCRIPT = re.compile(r"""<script[^>]*src=["']([^"']*tex-chtml\.js)[^"']*["']""")
 
 
-def stage_book(stage: Path) -> None:
-    """Copy the book's sources to ``stage``, swapping in executed notebooks."""
-    shutil.copytree(ROOT / "book", stage / "book", ignore=shutil.ignore_patterns("*.ipynb"))
-    for name in ("pkg", "data", "benchmarks"):
-        if (ROOT / name).exists():
-            (stage / name).symlink_to(ROOT / name)
-    shutil.copy(ROOT / "_toc.yml", stage / "_toc.yml")
-    config = yaml.safe_load((ROOT / "_config.yml").read_text())
-    config["execute"]["execute_notebooks"] = "auto"
-    (stage / "_config.yml").write_text(yaml.safe_dump(config))
-    for notebook in EXECUTED.glob("*.ipynb"):
-        chapter = stage / "book" / (notebook.stem + ".md")
-        if chapter.exists():
-            chapter.unlink()
-            shutil.copy(notebook, stage / "book" / notebook.name)
+def pages(built: BuiltBook) -> dict[str, str]:
+    return {name: (built.html / f"{name}.html").read_text(encoding="utf-8") for name in toc_pages()}
+
+
+def notebook_pages() -> list[str]:
+    return [name for name in toc_pages() if is_chapter_notebook(ROOT / f"{name}.md")]
 
 
 @pytest.mark.book_build
-def test_book_builds_without_warnings(tmp_path: Path) -> None:
-    stage = tmp_path / "src"
-    stage.mkdir()
-    stage_book(stage)
-    jupyter_book = Path(sys.executable).with_name("jupyter-book")
-    result = subprocess.run(
-        [
-            str(jupyter_book),
-            "build",
-            str(stage),
-            "--warningiserror",
-            "--nitpick",
-            "--keep-going",
-            "--path-output",
-            str(tmp_path / "out"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=1800,
+def test_book_builds_without_warnings(built_book: BuiltBook) -> None:
+    assert built_book.returncode == 0, built_book.log[-12000:]
+    for name in toc_pages():
+        page = built_book.html / f"{name}.html"
+        assert page.exists(), f"{name}.html was not built"
+        text = page.read_text(encoding="utf-8")
+        assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
+
+
+@pytest.mark.book_build
+def test_mathjax_is_served_by_the_book(built_book: BuiltBook) -> None:
+    """Math loads the bundled MathJax; no page loads anything from another host."""
+    assert (built_book.html / "_static/mathjax/tex-chtml.js").is_file(), (
+        "MathJax is missing from the build: run `make mathjax`"
     )
-    assert result.returncode == 0, result.stdout[-6000:] + result.stderr[-6000:]
-    html = tmp_path / "out" / "_build" / "html"
-    toc = yaml.safe_load((ROOT / "_toc.yml").read_text())
-    pages = [toc["root"]] + [c["file"] for p in toc["parts"] for c in p["chapters"]]
-    for page in pages:
-        assert (html / f"{page}.html").exists(), f"{page}.html was not built"
-    for page in pages:
-        text = (html / f"{page}.html").read_text(encoding="utf-8")
-        assert "Traceback (most recent call last)" not in text, f"{page} shows a traceback"
+    fonts = built_book.html / "_static/mathjax/output/chtml/fonts/woff-v2"
+    assert len(list(fonts.glob("*.woff"))) > 10
+    for name, text in pages(built_book).items():
+        assert not REMOTE_ASSET.search(text), f"{name} loads a remote asset"
+        assert not re.search(r"https?://[^\"' ]*mathjax", text, re.I), f"{name}: MathJax CDN"
+        if 'class="math' in text:
+            scripts = MATHJAX_SCRIPT.findall(text)
+            assert scripts, f"{name} has math but no MathJax script"
+            assert all(s.split("/")[0] in ("_static", "..") for s in scripts), scripts
+
+
+@pytest.mark.book_build
+def test_widgets_degrade_to_static_figures(built_book: BuiltBook) -> None:
+    for name, text in pages(built_book).items():
+        assert "application/vnd.jupyter.widget-view+json" not in text, name
+        assert "require.js" not in text and "embed-amd" not in text, name
+
+
+@pytest.mark.book_build
+@pytest.mark.parametrize("name", notebook_pages())
+def test_notebook_downloads(built_book: BuiltBook, name: str) -> None:
+    """Each chapter offers its .ipynb (with outputs) and its MyST .md, and both exist."""
+    text = (built_book.html / f"{name}.html").read_text(encoding="utf-8")
+    for suffix in (".ipynb", ".md"):
+        href = f"_sources/{name}{suffix}"
+        assert href in text, f"{name} has no {suffix} download"
+        assert (built_book.html / href).is_file(), href
+    notebook = (built_book.html / f"_sources/{name}.ipynb").read_text(encoding="utf-8")
+    assert '"outputs": [\n' in notebook and '"output_type"' in notebook, "no outputs"
+
+
+@pytest.mark.book_build
+def test_api_reference_documents_every_public_module(built_book: BuiltBook) -> None:
+    text = (built_book.html / "book/api.html").read_text(encoding="utf-8")
+    package = Path(nobackstep_tutorial.__file__).parent
+    modules = ["nobackstep_tutorial"] + [
+        f"nobackstep_tutorial.{p.stem}" for p in sorted(package.glob("*.py")) if p.stem[0] != "_"
+    ]
+    missing = [m for m in modules if f'id="module-{m}"' not in text]
+    assert not missing, f"add these modules to book/api.md: {missing}"
+    for name in nobackstep_tutorial.__all__:
+        module = getattr(nobackstep_tutorial, name).__module__
+        assert f'id="{module}.{name}"' in text, f"{name} is not documented in book/api.md"

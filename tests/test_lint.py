@@ -27,7 +27,13 @@ def run_ruff(*paths: Path) -> subprocess.CompletedProcess:
 def test_ruff_on_package_tests_and_benchmarks() -> None:
     targets = [
         p
-        for p in (ROOT / "pkg", ROOT / "tests", ROOT / "benchmarks", ROOT / "conftest.py")
+        for p in (
+            ROOT / "pkg",
+            ROOT / "tests",
+            ROOT / "benchmarks",
+            ROOT / "book" / "_ext",
+            ROOT / "conftest.py",
+        )
         if p.exists()
     ]
     result = run_ruff(*targets)
