@@ -8,4 +8,7 @@ parts:
       - file: book/01_kernel
   - caption: Reference
     chapters:
+      - file: book/running
+      - file: book/notation
+      - file: book/api
       - file: book/bibliography
