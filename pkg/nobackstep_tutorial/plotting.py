@@ -1,13 +1,23 @@
-"""The book's figure style and the helpers that draw the paper's recurring panels."""
+"""The book's figure style, the helpers that draw the paper's recurring panels, and the
+interactive kernel explorer."""
 
 from __future__ import annotations
 
+import base64
+import io
+from collections.abc import Callable, Sequence
 from importlib.resources import files
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
+from .grids import FloatArray, check_grid
+from .kernels import solve_kernel
+from .plants import PAPER_AMPLITUDE, chebyshev_beta
 from .simulate import Trajectory
 
 STYLE = files("nobackstep_tutorial") / "nobackstep.mplstyle"
@@ -69,3 +79,169 @@ def reference_slope(ax: Axes, n: np.ndarray, anchor: float, order: float, label:
         textcoords="offset points",
         va="center",
     )
+
+
+class KernelExplorer:
+    """A slider over ``gamma`` showing ``beta``, its kernel ``k`` and, optionally, ``k_hat``.
+
+    Made by :func:`kernel_explorer`. Displayed in a live Jupyter kernel it is an ipywidget:
+    a slider and a picture redrawn for every ``gamma``. Everywhere else (the HTML book, a
+    notebook opened without its kernel) the same output shows its static figure: the curves
+    for every value in ``gammas`` at once. Figures are drawn off ``pyplot``, so that nothing
+    else is displayed by the inline backend.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        The grid of the exact kernel.
+    gammas : ndarray, shape (m,)
+        The values drawn in the static figure; the slider spans their range.
+    operator : callable or None
+        A learned operator ``operator(beta) -> k_hat`` on the grid ``operator.x`` (or on
+        ``x`` when it has no ``x`` attribute), such as ``load_pretrained("beta_to_k")``.
+    amplitude : float
+        Amplitude of the Chebyshev family, ``beta = amplitude * cos(gamma * arccos(x))``.
+    """
+
+    def __init__(
+        self,
+        x: FloatArray,
+        gammas: FloatArray,
+        operator: Callable[[FloatArray], FloatArray] | None,
+        amplitude: float,
+    ) -> None:
+        self.x = x
+        self.gammas = gammas
+        self.operator = operator
+        self.amplitude = amplitude
+
+    def curves(self, gamma: float) -> dict[str, FloatArray]:
+        """``beta`` and ``k`` on ``x`` for one ``gamma``; with an operator, also ``k_hat``.
+
+        Returns
+        -------
+        dict
+            ``"beta"``, ``"k"`` (on ``x``); with an operator also ``"x_hat"`` (its grid),
+            ``"k_hat"`` and ``"k_on_x_hat"`` (the exact kernel on that grid).
+        """
+        beta = chebyshev_beta(self.x, gamma, self.amplitude)
+        result = {"beta": beta, "k": solve_kernel(beta, self.x, "richardson")}
+        if self.operator is not None:
+            grid, _ = check_grid(getattr(self.operator, "x", self.x))
+            beta_on_grid = chebyshev_beta(grid, gamma, self.amplitude)
+            result["x_hat"] = grid
+            result["k_hat"] = np.asarray(self.operator(beta_on_grid), dtype=np.float64)
+            result["k_on_x_hat"] = solve_kernel(beta_on_grid, grid, "richardson")
+        return result
+
+    def figure(self, gammas: Sequence[float] | None = None) -> Figure:
+        """Two panels, ``beta`` (left) and the kernels (right), for each of ``gammas``.
+
+        The exact kernel is a solid line, the learned one (if any) a dashed line of the same
+        colour; for a single ``gamma`` with an operator the title gives their sup-norm
+        distance. By default all of :attr:`gammas` are drawn.
+        """
+        values = self.gammas if gammas is None else np.atleast_1d(np.asarray(gammas, float))
+        fig = Figure(figsize=(7.0, 3.2), layout="constrained")
+        left, right = fig.subplots(1, 2)
+        for index, gamma in enumerate(values):
+            color = f"C{index}"
+            curves = self.curves(float(gamma))
+            left.plot(self.x, curves["beta"], color=color, label=rf"$\gamma = {gamma:g}$")
+            right.plot(self.x, curves["k"], color=color)
+            if "k_hat" in curves:
+                right.plot(curves["x_hat"], curves["k_hat"], "--", color=color)
+                if values.size == 1:
+                    error = np.max(np.abs(curves["k_hat"] - curves["k_on_x_hat"]))
+                    right.set_title(rf"$\|k - \hat k\|_\infty$ = {error:.2e}")
+        left.set(xlabel="$x$", ylabel=r"$\beta(x)$")
+        right.set(xlabel="$x$", ylabel="$k(x)$")
+        if self.operator is not None:
+            right.plot([], [], "k-", label="$k$ (solver)")
+            right.plot([], [], "k--", label=r"$\hat k$ (learned)")
+        handles = [h for ax in (left, right) for h in ax.get_legend_handles_labels()[0]]
+        fig.legend(handles=handles, loc="outside upper center", ncols=len(handles))
+        return fig
+
+    def png(self, gammas: Sequence[float] | None = None) -> bytes:
+        """:meth:`figure` rendered to PNG bytes."""
+        buffer = io.BytesIO()
+        self.figure(gammas).savefig(buffer, format="png")
+        return buffer.getvalue()
+
+    def widget(self) -> Any:
+        """The ipywidget: a ``gamma`` slider above the picture for the chosen ``gamma``."""
+        import ipywidgets
+
+        slider = ipywidgets.FloatSlider(
+            value=float(self.gammas[0]),
+            min=float(self.gammas.min()),
+            max=float(self.gammas.max()),
+            step=0.05,
+            description="gamma",
+            continuous_update=False,
+        )
+        picture = ipywidgets.Image(value=self.png([slider.value]), format="png")
+
+        def redraw(change: dict) -> None:
+            picture.value = self.png([change["new"]])
+
+        slider.observe(redraw, names="value")
+        return ipywidgets.VBox([slider, picture])
+
+    def _repr_mimebundle_(self, include: Any = None, exclude: Any = None) -> dict[str, Any]:
+        data: dict[str, Any] = {"image/png": base64.b64encode(self.png()).decode("ascii")}
+        try:
+            data.update(self.widget()._repr_mimebundle_())
+        except ImportError:  # ipywidgets is a book dependency, not a package one
+            pass
+        data["text/plain"] = f"KernelExplorer(gammas={self.gammas.tolist()})"
+        return data
+
+
+def kernel_explorer(
+    x: ArrayLike,
+    gammas: ArrayLike,
+    operator: Callable[[FloatArray], FloatArray] | None = None,
+    *,
+    amplitude: float = PAPER_AMPLITUDE,
+) -> KernelExplorer:
+    """An interactive view of the Chebyshev family: ``beta``, ``k`` and the learned ``k_hat``.
+
+    Display the result as the last expression of a notebook cell. In a live Jupyter kernel
+    it is a slider over ``gamma``; in the HTML book it is a static figure of all ``gammas``.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Uniform grid on [0, 1] for ``beta`` and the exact kernel.
+    gammas : array_like, shape (m,)
+        At least two distinct values; the slider spans their range, the static figure
+        draws each of them.
+    operator : callable, optional
+        ``operator(beta) -> k_hat`` for ``beta`` sampled on ``operator.x``, for example
+        ``load_pretrained("beta_to_k")``. Without it only ``beta`` and ``k`` are drawn.
+    amplitude : float
+        Amplitude of ``beta``.
+
+    Returns
+    -------
+    KernelExplorer
+
+    Raises
+    ------
+    ValueError
+        For a bad grid, fewer than two distinct or non-finite ``gammas``, a non-finite
+        amplitude, or an operator that is not callable.
+    """
+    grid, _ = check_grid(x)
+    values = np.asarray(gammas, dtype=np.float64)
+    if values.ndim != 1 or np.unique(values).size < 2:
+        raise ValueError(f"gammas must be at least two distinct values, got {gammas!r}")
+    if not np.all(np.isfinite(values)):
+        raise ValueError("gammas contains non-finite values")
+    if not np.isfinite(amplitude):
+        raise ValueError("amplitude must be finite")
+    if operator is not None and not callable(operator):
+        raise ValueError("operator must be callable as operator(beta) -> k_hat")
+    return KernelExplorer(grid, values, operator, float(amplitude))
