@@ -18,7 +18,7 @@ MATHJAX_PARTS := tex-chtml.js input output/chtml a11y ui sre
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_INSTALL := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q
 
-.PHONY: install mathjax browser book test benchmarks chapter-times clean
+.PHONY: install mathjax browser book test lab chapter-times clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -53,6 +53,12 @@ book: $(STAMP) mathjax
 ## then headless Chromium on the built pages.
 test: $(STAMP) mathjax browser
 	$(BIN)/pytest
+
+## JupyterLab (the optional [lab] extra) to run the chapters yourself; open them from book/
+## with a right-click, Open With > Jupytext Notebook.
+lab: $(STAMP)
+	@test -x $(BIN)/jupyter-lab || $(BIN)/python -m pip install --quiet -e ".[test,lab]"
+	$(BIN)/jupyter lab
 
 ## Execute every chapter once and record its wall time in benchmarks/results/chapter_times.json.
 chapter-times: $(STAMP)
