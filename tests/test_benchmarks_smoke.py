@@ -22,3 +22,29 @@ def test_foundation_benchmark_quick_run() -> None:
     assert "kernel (trapezoid)" in result.stdout
     rows = json.loads((BENCHMARKS / "results" / "foundation.quick.json").read_text())["rows"]
     assert all(row["seconds"] > 0 for row in rows)
+
+
+def test_chapter_times_quick_run() -> None:
+    result = subprocess.run(
+        [sys.executable, "chapter_times.py", "--quick", "book/01_kernel"],
+        cwd=BENCHMARKS,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    record = json.loads((BENCHMARKS / "results" / "chapter_times.quick.json").read_text())
+    entry = record["chapters"]["book/01_kernel"]
+    assert entry["seconds"] > 0 and len(entry["load_before"]) == 3
+    assert record["machine"]["cores"]
+
+
+def test_chapter_times_refuses_unknown_pages() -> None:
+    result = subprocess.run(
+        [sys.executable, "chapter_times.py", "--quick", "book/nonexistent"],
+        cwd=BENCHMARKS,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode != 0 and "book/nonexistent" in result.stderr
