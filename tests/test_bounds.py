@@ -51,3 +51,16 @@ def test_feedback_constants_of_theorem_2() -> None:
 def test_bad_input_raises(call) -> None:
     with pytest.raises(ValueError, match="must be finite"):
         call()
+
+
+def test_lipschitz_constants_of_lemma_1() -> None:
+    assert bounds.lipschitz_constant_proof(0.0) == bounds.lipschitz_constant_sharp(0.0) == 1.0
+    assert bounds.lipschitz_constant_proof(1.0) == pytest.approx((1 + np.e) * np.e)
+    assert bounds.lipschitz_constant_sharp(2.0) == pytest.approx(3 * np.exp(2.0))
+    B = np.array([0.5, 6.0])
+    assert np.allclose(
+        bounds.kernel_difference_bound(B, 1.0)[:, 0], bounds.lipschitz_constant_sharp(B)
+    )
+    assert bounds.kernel_sup_bound_on_grid(2.0, np.linspace(0, 1, 3)) == pytest.approx(
+        2.0 * (1.5 / 0.5) ** np.arange(3)
+    )

@@ -11,11 +11,13 @@ from .bounds import (
     feedback_epsilon_star,
     kernel_sup_bound,
     lipschitz_constant,
+    lipschitz_constant_proof,
+    lipschitz_constant_sharp,
     overshoot,
     residual_bound,
 )
 from .kernels import backstepping_control, series_terms, solve_kernel
-from .plants import chebyshev_beta, pide_f
+from .plants import chebyshev_beta, pide_f, random_smooth_functions
 from .simulate import Trajectory, kernel_controller, simulate
 
 __version__ = "0.1.0"
@@ -31,8 +33,11 @@ __all__ = [
     "kernel_controller",
     "kernel_sup_bound",
     "lipschitz_constant",
+    "lipschitz_constant_proof",
+    "lipschitz_constant_sharp",
     "overshoot",
     "pide_f",
+    "random_smooth_functions",
     "residual_bound",
     "series_terms",
     "simulate",

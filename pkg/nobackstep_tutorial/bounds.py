@@ -12,20 +12,31 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.integrate import cumulative_trapezoid
+from scipy.special import gammainc
 
-from .grids import FloatArray
+from .grids import FloatArray, check_grid
 from .kernels import series_terms
 
 __all__ = [
     "attraction_radius",
     "decay_rate",
+    "difference_terms_bound",
     "epsilon_star",
     "feedback_epsilon_star",
+    "kernel_difference_bound",
     "kernel_sup_bound",
+    "kernel_sup_bound_on_grid",
     "lipschitz_constant",
+    "lipschitz_constant_proof",
+    "lipschitz_constant_sharp",
     "overshoot",
     "residual_bound",
+    "series_remainder_bound",
     "series_terms",
+    "series_terms_bound",
+    "series_terms_needed",
+    "trapezoid_factorial_powers",
 ]
 
 
@@ -65,6 +76,235 @@ def kernel_sup_bound(beta_bar: ArrayLike, x: ArrayLike) -> FloatArray:
 def lipschitz_constant(B: ArrayLike) -> FloatArray:
     """Lipschitz constant ``e^{3B}`` of the kernel operator on ``||beta|| <= B`` (Lemma 1)."""
     return np.exp(3.0 * _nonnegative(B, "B"))
+
+
+def lipschitz_constant_proof(B: ArrayLike) -> FloatArray:
+    """The constant ``(1 + B e^B) e^B`` that the proof of Lemma 1 reaches before its last step.
+
+    The proof bounds ``|k1(x) - k2(x)|`` by ``(1 + B e^B) e^{B x} ||beta1 - beta2||`` and then
+    enlarges ``(1 + B e^B) e^B`` to ``e^{3B}`` (valid because ``1 + B e^B <= e^{2B}``).
+    """
+    bound = _nonnegative(B, "B")
+    return (1.0 + bound * np.exp(bound)) * np.exp(bound)
+
+
+def lipschitz_constant_sharp(B: ArrayLike) -> FloatArray:
+    """The best Lipschitz constant ``(1 + B) e^B`` of the kernel operator on ``||beta|| <= B``.
+
+    It is an upper bound (integrate the kernel bound instead of bounding the integral by its
+    sup, then apply Gronwall's lemma) and it is attained in the limit by the constant
+    coefficients ``beta1 = B``, ``beta2 = B - delta``, whose kernels are ``-b e^{b x}``.
+    """
+    bound = _nonnegative(B, "B")
+    return (1.0 + bound) * np.exp(bound)
+
+
+def _grid_and_ratio(beta_bar: FloatArray, x: ArrayLike) -> tuple[FloatArray, float, FloatArray]:
+    grid, h = check_grid(x)
+    if np.any(h * beta_bar >= 2.0):
+        raise ValueError(
+            f"the trapezoid bounds need h * beta_bar < 2; got h = {h:.4g} and beta_bar up to "
+            f"{float(np.max(beta_bar)):.4g}: refine the grid"
+        )
+    ratio = (1.0 + 0.5 * h * beta_bar) / (1.0 - 0.5 * h * beta_bar)
+    return grid, h, ratio
+
+
+def kernel_sup_bound_on_grid(beta_bar: ArrayLike, x: ArrayLike) -> FloatArray:
+    """The trapezoid twin of :func:`kernel_sup_bound`, ``beta_bar r^i``.
+
+    Here ``r = (1 + h beta_bar / 2) / (1 - h beta_bar / 2)``. On the grid,
+    ``|k_i| <= beta_bar r^i`` holds exactly for the trapezoid kernel of every ``beta`` with
+    ``||beta|| <= beta_bar``; equality holds for the constant ``beta = beta_bar``. It exceeds
+    ``beta_bar e^{beta_bar x}`` by a relative ``beta_bar^3 h^2 x / 12 + O(h^4)``.
+
+    Parameters
+    ----------
+    beta_bar : float or array_like, shape (...)
+        ``||beta||_inf``, with ``h * beta_bar < 2``.
+    x : array_like, shape (n,)
+        Uniform grid on [0, 1].
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+    """
+    bbar = _nonnegative(beta_bar, "beta_bar")[..., None]
+    grid, _, ratio = _grid_and_ratio(bbar, x)
+    return bbar * ratio ** np.arange(grid.size)
+
+
+def kernel_difference_bound(B: ArrayLike, x: ArrayLike, *, on_grid: bool = False) -> FloatArray:
+    """Pointwise Lipschitz profile: ``|k1(x) - k2(x)| <= (1 + B x) e^{B x} ||beta1 - beta2||``.
+
+    Valid for ``||beta1||, ||beta2|| <= B``; its value at ``x = 1`` is
+    :func:`lipschitz_constant_sharp`. With ``on_grid=True`` it returns the exact bound of the
+    trapezoid kernels, ``r^i + B i h r^(i-1) / (1 - hB/2)^2`` (``r`` as in
+    :func:`kernel_sup_bound_on_grid`): the derivative of ``b r(b)^i`` at ``b = B``.
+
+    Parameters
+    ----------
+    B : float or array_like, shape (...)
+        Bound on both sup norms.
+    x : array_like, shape (n,)
+        Points in [0, 1]; with ``on_grid=True`` a uniform grid.
+    on_grid : bool
+        Whether to return the trapezoid twin.
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+    """
+    bound = _nonnegative(B, "B")[..., None]
+    if not on_grid:
+        points = np.asarray(x, dtype=np.float64)
+        return (1.0 + bound * points) * np.exp(bound * points)
+    grid, h, ratio = _grid_and_ratio(bound, x)
+    steps = np.arange(grid.size)
+    slope = h / (1.0 - 0.5 * h * bound) ** 2
+    return ratio**steps + bound * steps * ratio ** np.maximum(steps - 1, 0) * slope
+
+
+def trapezoid_factorial_powers(x: ArrayLike, n_terms: int) -> FloatArray:
+    """The trapezoid twins ``P_m(x_i)`` of ``x^m / m!``, ``m = 0, ..., n_terms - 1``.
+
+    ``P_0 = 1`` and ``P_m`` is the trapezoid-rule integral of ``P_(m-1)`` from 0 to ``x_i``:
+    the successive approximations of ``beta = 1``, ``P_m = -series_terms(1, x, n_terms)[m]``.
+    Computed by cumulative sums of positive numbers, so that every value is non-negative and
+    accurate to rounding *relative to itself*. ``P_0, P_1, P_2`` equal ``1, x, x^2/2``
+    exactly; from ``m = 3`` on, ``P_m`` exceeds ``x^m / m!`` by at most ``h^2 / 12`` (the
+    rule overestimates the integral of a convex function).
+
+    Returns
+    -------
+    ndarray, shape (n_terms, n)
+    """
+    grid, h = check_grid(x)
+    if isinstance(n_terms, bool) or int(n_terms) != n_terms or n_terms < 1:
+        raise ValueError(f"n_terms must be a positive integer, got {n_terms!r}")
+    powers = np.empty((int(n_terms), grid.size))
+    powers[0] = 1.0
+    for m in range(1, int(n_terms)):
+        powers[m] = cumulative_trapezoid(powers[m - 1], dx=h, initial=0.0)
+    return powers
+
+
+def _factorial_powers(x: ArrayLike, n_terms: int, on_grid: bool) -> FloatArray:
+    if isinstance(n_terms, bool) or int(n_terms) != n_terms or n_terms < 1:
+        raise ValueError(f"n_terms must be a positive integer, got {n_terms!r}")
+    if on_grid:
+        return trapezoid_factorial_powers(x, n_terms)
+    points = np.asarray(x, dtype=np.float64)
+    powers = np.empty((int(n_terms), *points.shape))
+    powers[0] = 1.0
+    for m in range(1, int(n_terms)):
+        powers[m] = powers[m - 1] * points / m
+    return powers
+
+
+def series_terms_bound(
+    beta_bar: ArrayLike, x: ArrayLike, n_terms: int, *, on_grid: bool = False
+) -> FloatArray:
+    """The bounds ``|dk^m(x)| <= beta_bar^(m+1) x^m / m!`` of the successive approximations.
+
+    Parameters
+    ----------
+    beta_bar : float
+        ``||beta||_inf``.
+    x : array_like, shape (n,)
+        Points in [0, 1]; with ``on_grid=True`` a uniform grid.
+    n_terms : int
+        Number of terms ``m = 0, ..., n_terms - 1``.
+    on_grid : bool
+        Replace ``x^m / m!`` by its trapezoid twin :func:`trapezoid_factorial_powers`; the
+        bound then holds exactly for :func:`series_terms`.
+
+    Returns
+    -------
+    ndarray, shape (n_terms, n)
+    """
+    bbar = float(_nonnegative(beta_bar, "beta_bar"))
+    powers = _factorial_powers(x, n_terms, on_grid)
+    return bbar ** (np.arange(powers.shape[0]) + 1.0)[:, None] * powers
+
+
+def difference_terms_bound(
+    beta_bar1: ArrayLike,
+    beta_bar2: ArrayLike,
+    delta_bar: ArrayLike,
+    x: ArrayLike,
+    n_terms: int,
+    *,
+    on_grid: bool = False,
+) -> FloatArray:
+    """The proof's bounds ``|dk^m(x)| <= mu_2 delta_bar beta_bar1^m x^m / m!`` for ``k1 - k2``.
+
+    Here ``dk^0 = -delta_beta + delta_beta * k2``, ``dk^(m+1) = beta1 * dk^m`` and
+    ``mu_2 = 1 + beta_bar2 e^{beta_bar2}``. With ``on_grid=True``, ``x^m / m!`` becomes its
+    trapezoid twin and ``beta_bar2 e^{beta_bar2}`` the last value of
+    :func:`kernel_sup_bound_on_grid`, so that the bound holds exactly on the grid.
+
+    Parameters
+    ----------
+    beta_bar1, beta_bar2 : float
+        ``||beta1||_inf`` and ``||beta2||_inf``.
+    delta_bar : float
+        ``||beta1 - beta2||_inf``.
+    x : array_like, shape (n,)
+        Points in [0, 1]; with ``on_grid=True`` a uniform grid.
+    n_terms : int
+        Number of terms.
+    on_grid : bool
+        Return the trapezoid twin.
+
+    Returns
+    -------
+    ndarray, shape (n_terms, n)
+    """
+    bbar1 = float(_nonnegative(beta_bar1, "beta_bar1"))
+    bbar2 = float(_nonnegative(beta_bar2, "beta_bar2"))
+    delta = float(_nonnegative(delta_bar, "delta_bar"))
+    if on_grid:
+        k2_bound = float(kernel_sup_bound_on_grid(bbar2, x)[-1])
+    else:
+        k2_bound = float(kernel_sup_bound(bbar2, 1.0))
+    powers = _factorial_powers(x, n_terms, on_grid)
+    return (1.0 + k2_bound) * delta * bbar1 ** np.arange(powers.shape[0])[:, None] * powers
+
+
+def series_remainder_bound(beta_bar: ArrayLike, n_terms: ArrayLike) -> FloatArray:
+    """Bound on ``sup_x |k(x) - sum_{m < M} dk^m(x)|``: ``beta_bar sum_{m >= M} beta_bar^m / m!``.
+
+    Computed without cancellation as ``beta_bar e^{beta_bar} P(M, beta_bar)``, with ``P`` the
+    regularized lower incomplete gamma function (``M = n_terms >= 1``).
+    """
+    bbar = _nonnegative(beta_bar, "beta_bar")
+    terms = np.asarray(n_terms, dtype=np.float64)
+    if np.any(terms < 1) or np.any(terms != np.round(terms)):
+        raise ValueError(f"n_terms must be positive integers, got {n_terms!r}")
+    return bbar * np.exp(bbar) * gammainc(terms, bbar)
+
+
+def series_terms_needed(beta_bar: ArrayLike, rel_tol: float) -> np.ndarray:
+    """How many successive approximations guarantee a relative accuracy ``rel_tol``.
+
+    The smallest ``M >= 1`` with ``series_remainder_bound(beta_bar, M) <= rel_tol *
+    beta_bar e^{beta_bar}``, i.e. ``P(M, beta_bar) <= rel_tol``: then
+    ``sup |k - sum_{m<M} dk^m| <= rel_tol * beta_bar e^{beta_bar}`` for every ``beta`` with
+    ``||beta|| <= beta_bar``, whose kernel is itself bounded by ``beta_bar e^{beta_bar}``.
+
+    Returns
+    -------
+    ndarray of int, shape of ``beta_bar``
+    """
+    bbar = _nonnegative(beta_bar, "beta_bar")
+    if not (np.isfinite(rel_tol) and 0 < rel_tol < 1):
+        raise ValueError(f"rel_tol must lie in (0, 1), got {rel_tol!r}")
+    # Chernoff: P(M, b) <= e^{-b} (e b / M)^M <= e^{-M} once M >= e^2 b, so this M is enough.
+    largest = int(np.ceil(np.e**2 * float(np.max(bbar, initial=0.0)) - np.log(rel_tol))) + 2
+    candidates = np.arange(1, largest + 1).reshape((-1,) + (1,) * bbar.ndim)
+    enough = gammainc(candidates, bbar) <= rel_tol
+    return np.argmax(enough, axis=0) + 1
 
 
 def epsilon_star(B: ArrayLike, c: ArrayLike = 2.0) -> FloatArray:
