@@ -121,6 +121,28 @@ def test_difference_iteration_sums_to_k1_minus_k2_within_its_bound(
 
 
 @settings(max_examples=30, deadline=None)
+@given(seed=seeds, bound=norms, kind=kinds)
+def test_difference_terms_obey_the_sharp_bound(seed: int, bound: float, kind: str) -> None:
+    beta1, beta2, _ = draw(seed, bound, kind)
+    terms = difference_terms(beta1, beta2, X, 60)
+    b1, b2 = np.max(np.abs(beta1)), np.max(np.abs(beta2))
+    delta = np.max(np.abs(beta1 - beta2))
+    twin = bounds.difference_terms_bound(b1, b2, delta, X, 60, on_grid=True, sharp=True)
+    assert np.all(np.abs(terms) <= twin + ROUNDING * sum_scale(twin))
+    sharp = bounds.difference_terms_bound(b1, b2, delta, X, 60, sharp=True)
+    proof = bounds.difference_terms_bound(b1, b2, delta, X, 60)
+    assert np.all(sharp <= proof * (1 + 1e-12))
+
+
+@pytest.mark.parametrize("B", [0.0, 0.7, 6.0])
+def test_sharp_difference_bounds_sum_to_the_lipschitz_profile(B: float) -> None:
+    for on_grid in (False, True):
+        terms = bounds.difference_terms_bound(B, B, 1.0, X, 80, on_grid=on_grid, sharp=True)
+        profile = bounds.kernel_difference_bound(B, X, on_grid=on_grid)
+        assert np.allclose(terms.sum(axis=0), profile, rtol=1e-12, atol=0)
+
+
+@settings(max_examples=30, deadline=None)
 @given(seed=seeds, bound=norms, kind=kinds, close=st.booleans())
 def test_pair_ratio_is_below_the_sharp_constant(
     seed: int, bound: float, kind: str, close: bool

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.integrate import cumulative_trapezoid
-from scipy.special import gammainc
+from scipy.special import gammainc, hyp1f1
 
 from .grids import FloatArray, check_grid
 from .kernels import series_terms
@@ -209,8 +209,8 @@ def series_terms_bound(
 
     Parameters
     ----------
-    beta_bar : float
-        ``||beta||_inf``.
+    beta_bar : float or array_like, shape (...)
+        ``||beta||_inf`` (one per function of a batch).
     x : array_like, shape (n,)
         Points in [0, 1]; with ``on_grid=True`` a uniform grid.
     n_terms : int
@@ -221,11 +221,13 @@ def series_terms_bound(
 
     Returns
     -------
-    ndarray, shape (n_terms, n)
+    ndarray, shape (n_terms, ..., n)
+        Laid out like ``series_terms`` of a batch of that shape.
     """
-    bbar = float(_nonnegative(beta_bar, "beta_bar"))
+    bbar = _nonnegative(beta_bar, "beta_bar")[..., None]
     powers = _factorial_powers(x, n_terms, on_grid)
-    return bbar ** (np.arange(powers.shape[0]) + 1.0)[:, None] * powers
+    exponents = np.arange(1.0, powers.shape[0] + 1.0).reshape((-1,) + (1,) * bbar.ndim)
+    return bbar**exponents * powers.reshape(powers.shape[:1] + (1,) * (bbar.ndim - 1) + (-1,))
 
 
 def difference_terms_bound(
@@ -236,19 +238,29 @@ def difference_terms_bound(
     n_terms: int,
     *,
     on_grid: bool = False,
+    sharp: bool = False,
 ) -> FloatArray:
-    """The proof's bounds ``|dk^m(x)| <= mu_2 delta_bar beta_bar1^m x^m / m!`` for ``k1 - k2``.
+    """Bounds on the terms ``dk^m`` of the iteration for ``k1 - k2``.
 
-    Here ``dk^0 = -delta_beta + delta_beta * k2``, ``dk^(m+1) = beta1 * dk^m`` and
-    ``mu_2 = 1 + beta_bar2 e^{beta_bar2}``. With ``on_grid=True``, ``x^m / m!`` becomes its
-    trapezoid twin and ``beta_bar2 e^{beta_bar2}`` the last value of
-    :func:`kernel_sup_bound_on_grid`, so that the bound holds exactly on the grid.
+    The terms are ``dk^0 = -delta_beta + delta_beta * k2``, ``dk^(m+1) = beta1 * dk^m``
+    (:func:`nobackstep_tutorial.lipschitz.difference_terms`). The proof of Lemma 1 bounds
+    them by ``mu_2 delta_bar beta_bar1^m x^m / m!`` with ``mu_2 = 1 + beta_bar2
+    e^{beta_bar2}``. Integrating the kernel bound instead (``sharp=True``) gives
+    ``|dk^0(x)| <= delta_bar e^{beta_bar2 x}`` and then
+    ``|dk^m(x)| <= delta_bar beta_bar1^m x^m / m! 1F1(1; m + 1; beta_bar2 x)``, where
+    ``1F1(1; m + 1; z) = sum_l m! z^l / (l + m)!`` (``= e^z`` for ``m = 0``).
+
+    With ``on_grid=True`` each bound is replaced by its trapezoid twin, which holds exactly for
+    the grid iteration: ``x^m / m!`` by :func:`trapezoid_factorial_powers` and
+    ``beta_bar2 e^{beta_bar2}`` by the last value of :func:`kernel_sup_bound_on_grid` (proof's
+    bound), or ``g_0 = delta_bar r_2^i``, ``g_m = beta_bar1 * (trapezoid integral of
+    g_(m-1))`` (sharp bound).
 
     Parameters
     ----------
-    beta_bar1, beta_bar2 : float
-        ``||beta1||_inf`` and ``||beta2||_inf``.
-    delta_bar : float
+    beta_bar1, beta_bar2 : float or array_like, shape (...)
+        ``||beta1||_inf`` and ``||beta2||_inf`` (broadcast together).
+    delta_bar : float or array_like, shape (...)
         ``||beta1 - beta2||_inf``.
     x : array_like, shape (n,)
         Points in [0, 1]; with ``on_grid=True`` a uniform grid.
@@ -256,20 +268,38 @@ def difference_terms_bound(
         Number of terms.
     on_grid : bool
         Return the trapezoid twin.
+    sharp : bool
+        Return the sharpened bound instead of the proof's.
 
     Returns
     -------
-    ndarray, shape (n_terms, n)
+    ndarray, shape (n_terms, ..., n)
     """
-    bbar1 = float(_nonnegative(beta_bar1, "beta_bar1"))
-    bbar2 = float(_nonnegative(beta_bar2, "beta_bar2"))
-    delta = float(_nonnegative(delta_bar, "delta_bar"))
-    if on_grid:
-        k2_bound = float(kernel_sup_bound_on_grid(bbar2, x)[-1])
-    else:
-        k2_bound = float(kernel_sup_bound(bbar2, 1.0))
+    bbar1, bbar2, delta = np.broadcast_arrays(
+        _nonnegative(beta_bar1, "beta_bar1"),
+        _nonnegative(beta_bar2, "beta_bar2"),
+        _nonnegative(delta_bar, "delta_bar"),
+    )
+    bbar1, bbar2, delta = bbar1[..., None], bbar2[..., None], delta[..., None]
     powers = _factorial_powers(x, n_terms, on_grid)
-    return (1.0 + k2_bound) * delta * bbar1 ** np.arange(powers.shape[0])[:, None] * powers
+    m = np.arange(powers.shape[0]).reshape((-1,) + (1,) * bbar1.ndim)
+    powers = powers.reshape(powers.shape[:1] + (1,) * (bbar1.ndim - 1) + (-1,))
+    if not sharp:
+        if on_grid:
+            k2_bound = kernel_sup_bound_on_grid(bbar2[..., 0], x)[..., -1:]
+        else:
+            k2_bound = kernel_sup_bound(bbar2, 1.0)
+        return (1.0 + k2_bound) * delta * bbar1**m * powers
+    if not on_grid:
+        points = np.asarray(x, dtype=np.float64)
+        return delta * bbar1**m * powers * hyp1f1(1.0, m + 1.0, bbar2 * points)
+    grid, h, ratio = _grid_and_ratio(bbar2, x)
+    first = delta * ratio ** np.arange(grid.size)
+    terms = np.empty((powers.shape[0], *first.shape))
+    terms[0] = first
+    for order in range(1, terms.shape[0]):
+        terms[order] = bbar1 * cumulative_trapezoid(terms[order - 1], dx=h, initial=0.0)
+    return terms
 
 
 def series_remainder_bound(beta_bar: ArrayLike, n_terms: ArrayLike) -> FloatArray:

@@ -168,11 +168,9 @@ class WorstCase:
     history: FloatArray
 
 
-def _pair_change(center, direction, separation, h):
-    beta2 = center - separation * direction
-    kernels = solve_kernel_torch(torch.stack([center, beta2]), h)
-    change = (kernels[0] - kernels[1]).abs().amax(-1)
-    return change, separation * direction.abs().amax(-1), beta2
+def _pair(center: torch.Tensor, direction: torch.Tensor, separation: float):
+    half = 0.5 * separation * direction
+    return center + half, center - half
 
 
 def worst_case_lipschitz(
@@ -188,16 +186,16 @@ def worst_case_lipschitz(
 ) -> WorstCase:
     """Search for the pair ``||beta1||, ||beta2|| <= B`` with the largest kernel ratio.
 
-    The pair is ``beta1 = c``, ``beta2 = c - s d`` with ``s = separation`` and
-    ``||d||_inf <= 1``, so that ``||beta1 - beta2|| = s ||d|| <= s``. Adam ascends
+    The pair is ``beta1 = c + s d / 2``, ``beta2 = c - s d / 2`` with ``s = separation``,
+    ``|c| <= B - s / 2`` and ``|d| <= 1`` pointwise, so that both functions lie in
+    ``[-B, B]`` and ``||beta1 - beta2|| = s ||d|| <= s``. Adam ascends
     ``||K(beta1) - K(beta2)|| / s`` through
     :func:`~nobackstep_tutorial.torch_kernels.solve_kernel_torch`. That objective is a lower
     bound of the ratio of :func:`kernel_ratio` and equals it once ``||d|| = 1``; unlike the
     ratio it is not invariant under scaling ``d``, so the ascent drives ``d`` to the edge of
-    its box instead of wandering along the invariant direction. After every step ``c`` is
-    clipped to ``[-B, B]`` and ``d`` to the interval that keeps ``beta2`` in ``[-B, B]`` too
-    (both projections are onto boxes, hence exact). The step sizes decay to zero on a cosine
-    schedule. Every restart starts from random smooth functions.
+    its box instead of wandering along the invariant direction. After every step ``c`` and
+    ``d`` are clipped back to their boxes (exact projections). The step sizes decay to zero
+    on a cosine schedule. Every restart starts from random smooth functions.
 
     Parameters
     ----------
@@ -271,10 +269,8 @@ def _ascend(
 
     def project() -> None:
         with torch.no_grad():
-            center.clamp_(-B, B)
-            low = torch.clamp((center - B) / scale, min=-1.0)
-            high = torch.clamp((center + B) / scale, max=1.0)
-            direction.copy_(torch.minimum(torch.maximum(direction, low), high))
+            center.clamp_(-(B - scale / 2), B - scale / 2)
+            direction.clamp_(-1.0, 1.0)
 
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(steps, 1))
     project()
@@ -282,14 +278,17 @@ def _ascend(
     best_ratio, best_pair = -np.inf, (start[0], start[0])
     for step in range(steps + 1):
         optimizer.zero_grad()
-        change, distance, beta2 = _pair_change(center, direction, scale, h)
+        beta1, beta2 = _pair(center, direction, scale)
+        kernels = solve_kernel_torch(torch.stack([beta1, beta2]), h)
+        change = (kernels[0] - kernels[1]).abs().amax(-1)
+        distance = (beta1 - beta2).abs().amax(-1)
         values = (change / distance).detach().numpy()
         values = np.where(distance.detach().numpy() > 0, values, np.nan)  # d = 0: no pair
         history[step] = values
         top = int(np.nanargmax(values)) if np.isfinite(values).any() else 0
         if values[top] > best_ratio:
             best_ratio = float(values[top])
-            best_pair = (center[top].detach().numpy().copy(), beta2[top].detach().numpy().copy())
+            best_pair = (beta1[top].detach().numpy().copy(), beta2[top].detach().numpy().copy())
         if step == steps:
             break
         # Adam normalizes every coordinate, and each belongs to one restart: no log needed.
