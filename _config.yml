@@ -91,5 +91,5 @@ sphinx:
     nitpick_ignore_regex:
       - ["py:class", "(numpy|np|npt|torch)\\..*"]
       - ["py:class", "(NDArray|ArrayLike|FloatArray)"]
-      - ["py:class", "[a-z_]+"]
+      - ["py:class", "[a-z_][a-z0-9_ +*-]*"]
       - ["py:class", ".*[\"'{}].*"]

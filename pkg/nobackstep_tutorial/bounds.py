@@ -217,7 +217,7 @@ def series_terms_bound(
         Number of terms ``m = 0, ..., n_terms - 1``.
     on_grid : bool
         Replace ``x^m / m!`` by its trapezoid twin :func:`trapezoid_factorial_powers`; the
-        bound then holds exactly for :func:`series_terms`.
+        bound then holds exactly for :func:`~nobackstep_tutorial.kernels.series_terms`.
 
     Returns
     -------
