@@ -13,7 +13,9 @@ import importlib
 from pathlib import Path
 
 # name -> "module:function" (relative to this package); each operator adds its own entry.
-TRAINERS: dict[str, str] = {}
+TRAINERS: dict[str, str] = {
+    "beta_to_k": "training:train_beta_to_k",
+}
 
 
 def run(name: str, data_dir: Path | None = None) -> Path:

@@ -1,0 +1,455 @@
+"""Neural operators in plain torch: multilayer perceptrons, DeepONets, the kernel operator.
+
+A DeepONet {Lu et al. 2021} approximates an operator ``G`` that maps a function ``u`` to a
+function ``G(u)`` by
+
+    G(u)(y) ~ sum_{j=1}^p b_j(u(x_1), ..., u(x_m)) t_j(y) + b_0,
+
+a *branch* network ``b`` that reads ``u`` at ``m`` fixed sensors and returns ``p``
+coefficients, a *trunk* network ``t`` that reads the location ``y`` (of any dimension) and
+returns ``p`` basis functions, their inner product and a scalar bias ``b_0``.
+
+:class:`MLP` and :class:`DeepONet` are generic building blocks. :class:`KernelDeepONet` is the
+learned kernel operator ``beta -> k`` of the book: a DeepONet wrapped with everything needed
+to call it on a function sampled on its training grid (sensor selection, input
+normalization, output scaling, all stored as buffers so that they are saved with the
+weights).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike
+from torch import nn
+
+from .grids import check_grid
+from .pretrained import register_architecture
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "relu": nn.ReLU,
+    "silu": nn.SiLU,
+    "tanh": nn.Tanh,
+    "gelu": nn.GELU,
+}
+Initialization = Literal["torch", "xavier", "kaiming"]
+OutputScaling = Literal["none", "pointwise", "amplitude"]
+OUTPUT_SCALINGS: tuple[str, ...] = ("none", "pointwise", "amplitude")
+
+
+def activation_module(name: str) -> nn.Module:
+    """A fresh activation module from its name (``relu``, ``silu``, ``tanh``, ``gelu``)."""
+    if name not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {name!r}; choose one of {', '.join(ACTIVATIONS)}")
+    return ACTIVATIONS[name]()
+
+
+class MLP(nn.Sequential):
+    """A fully connected network ``layers[0] -> layers[1] -> ... -> layers[-1]``.
+
+    Parameters
+    ----------
+    layers : sequence of int
+        Widths, input first; at least two entries.
+    activation : str
+        Nonlinearity between layers, see :data:`ACTIVATIONS`.
+    final_activation : bool
+        Apply the nonlinearity after the last layer too (the paper's trunk does).
+    init : {"torch", "xavier", "kaiming"}
+        Weight initialization: torch's default, Glorot normal, or He normal (fan-in); biases
+        start at zero for the last two.
+    dtype : torch.dtype
+        Parameter type.
+    """
+
+    def __init__(
+        self,
+        layers: Sequence[int],
+        activation: str = "relu",
+        *,
+        final_activation: bool = False,
+        init: Initialization = "torch",
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        widths = [int(w) for w in layers]
+        if len(widths) < 2 or min(widths) < 1:
+            raise ValueError(f"layers needs at least two positive widths, got {list(layers)}")
+        activation_module(activation)  # validates the name even for a single layer
+        if init not in ("torch", "xavier", "kaiming"):
+            raise ValueError(f"unknown init {init!r}; choose torch, xavier or kaiming")
+        modules: list[nn.Module] = []
+        for i, (fan_in, fan_out) in enumerate(itertools.pairwise(widths)):
+            linear = nn.Linear(fan_in, fan_out, dtype=dtype)
+            if init == "xavier":
+                nn.init.xavier_normal_(linear.weight)
+                nn.init.zeros_(linear.bias)
+            elif init == "kaiming":
+                nn.init.kaiming_normal_(linear.weight, nonlinearity="relu")
+                nn.init.zeros_(linear.bias)
+            modules.append(linear)
+            if i < len(widths) - 2 or final_activation:
+                modules.append(activation_module(activation))
+        super().__init__(*modules)
+
+
+class DeepONet(nn.Module):
+    """Unstacked DeepONet ``G(u)(y) = <branch(u_m), trunk(y)> + bias``.
+
+    Parameters
+    ----------
+    branch_layers : sequence of int
+        Branch widths, from the number of sensors ``m`` to the latent width ``p``.
+    trunk_layers : sequence of int
+        Trunk widths, from the location dimension ``d`` (1 for a function of ``x``, 2 for a
+        kernel of ``(x, y)``) to the same ``p``.
+    activation : str
+        Nonlinearity of both networks.
+    trunk_final_activation : bool
+        Apply the nonlinearity to the trunk's output (as the paper's code does).
+    init : {"torch", "xavier", "kaiming"}
+        Weight initialization of both networks.
+    extra_outputs : int
+        Additional branch outputs beyond the ``p`` coefficients, returned by
+        :meth:`forward` with ``return_extra=True`` (for example a learned output scale).
+    dtype : torch.dtype
+        Parameter type.
+    """
+
+    def __init__(
+        self,
+        branch_layers: Sequence[int],
+        trunk_layers: Sequence[int],
+        activation: str = "relu",
+        *,
+        trunk_final_activation: bool = False,
+        init: Initialization = "torch",
+        extra_outputs: int = 0,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        super().__init__()
+        if branch_layers[-1] != trunk_layers[-1]:
+            raise ValueError(
+                "branch and trunk must end with the same latent width p, got "
+                f"{branch_layers[-1]} and {trunk_layers[-1]}"
+            )
+        if extra_outputs < 0:
+            raise ValueError(f"extra_outputs must be non-negative, got {extra_outputs}")
+        self.latent = int(branch_layers[-1])
+        self.extra_outputs = int(extra_outputs)
+        widths = [*branch_layers[:-1], self.latent + self.extra_outputs]
+        self.branch = MLP(widths, activation, init=init, dtype=dtype)
+        self.trunk = MLP(
+            trunk_layers,
+            activation,
+            final_activation=trunk_final_activation,
+            init=init,
+            dtype=dtype,
+        )
+        self.bias = nn.Parameter(torch.zeros((), dtype=dtype))
+
+    def forward(
+        self, sensors: torch.Tensor, locations: torch.Tensor, *, return_extra: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """Evaluate ``G(u)`` at the given locations.
+
+        Parameters
+        ----------
+        sensors : Tensor, shape (batch, m)
+            Input functions at the sensors.
+        locations : Tensor, shape (q, d) or (batch, q, d)
+            Where to evaluate the output functions: shared by the batch, or one set per
+            input function.
+        return_extra : bool
+            Also return the extra branch outputs.
+
+        Returns
+        -------
+        Tensor, shape (batch, q)
+            The output functions; with ``return_extra``, also the extra branch outputs,
+            shape (batch, extra_outputs).
+        """
+        branch = self.branch(sensors)
+        coefficients, extra = branch[:, : self.latent], branch[:, self.latent :]
+        basis = self.trunk(locations)
+        if basis.ndim == 2:
+            output = coefficients @ basis.T + self.bias
+        else:
+            output = torch.einsum("bp,bqp->bq", coefficients, basis) + self.bias
+        return (output, extra) if return_extra else output
+
+
+class FourierFeatures(nn.Module):
+    """Embed locations ``y`` in ``[-1, 1]^d`` as ``(y, sin(pi j t), cos(pi j t))``.
+
+    Here ``t = (y + 1) / 2`` runs over ``[0, 1]`` and ``j = 1, ..., F``.
+
+    A trunk network that reads a scalar location learns smooth functions first and sharp
+    ones very slowly (the spectral bias of neural networks); feeding it the first
+    ``frequencies`` Fourier modes of each coordinate on ``[0, 1]`` removes that bottleneck.
+
+    Parameters
+    ----------
+    frequencies : int
+        Number ``F`` of frequencies ``pi, 2 pi, ..., F pi``; ``0`` passes ``y`` unchanged.
+    """
+
+    def __init__(self, frequencies: int) -> None:
+        super().__init__()
+        if frequencies < 0:
+            raise ValueError(f"frequencies must be non-negative, got {frequencies}")
+        self.frequencies = int(frequencies)
+        self.register_buffer(
+            "wavenumbers", math.pi * torch.arange(1, self.frequencies + 1, dtype=torch.float32)
+        )
+
+    def output_dimension(self, dimension: int) -> int:
+        """Embedded size of a ``dimension``-dimensional location."""
+        return dimension * (1 + 2 * self.frequencies)
+
+    def forward(self, locations: torch.Tensor) -> torch.Tensor:
+        """``(..., d) -> (..., d (1 + 2F))``."""
+        if not self.frequencies:
+            return locations
+        phase = ((locations[..., None] + 1.0) / 2.0) * self.wavenumbers
+        embedded = torch.cat([torch.sin(phase), torch.cos(phase)], dim=-1)
+        return torch.cat([locations, embedded.flatten(-2)], dim=-1)
+
+
+def sensor_indices(grid_points: int, sensors: int) -> np.ndarray:
+    """Indices of ``sensors`` evenly spread grid points, both ends included.
+
+    Raises
+    ------
+    ValueError
+        If there are fewer than two sensors or more sensors than grid points.
+    """
+    if not 2 <= sensors <= grid_points:
+        raise ValueError(f"need 2 <= sensors <= grid_points = {grid_points}, got {sensors}")
+    return np.round(np.linspace(0, grid_points - 1, sensors)).astype(np.int64)
+
+
+@register_architecture("deeponet")
+class KernelDeepONet(nn.Module):
+    """The learned kernel operator ``beta -> k`` on a fixed grid.
+
+    The network reads ``beta`` on the full training grid, keeps the values at ``sensors``
+    evenly spaced points, standardizes them with the training set's mean and standard
+    deviation at each sensor, and passes them to a :class:`DeepONet` whose trunk reads the
+    location mapped to ``[-1, 1]``. The output is scaled in one of three ways:
+
+    ``"none"``
+        ``k(x) = G(beta)(x)``, the plain DeepONet.
+    ``"pointwise"``
+        ``k(x) = mean_k(x) + std_k(x) G(beta)(x)`` with the training set's mean and standard
+        deviation at each grid point: the kernels grow like ``e^{||beta|| x}``, and the
+        scaling keeps every target of order one.
+    ``"amplitude"`` (default)
+        The kernels' sizes differ by two orders of magnitude across the family, which the
+        relative L2 loss weighs equally. The branch gets one extra output ``a(beta)``, a
+        learned log-amplitude, and ``k(x) = exp(a) (mean_s(x) + std_s(x) G(beta)(x))``, where
+        ``mean_s`` and ``std_s`` are the statistics of the training kernels divided by their
+        root-mean-square, and ``a`` is standardized by the mean and standard deviation of
+        their logarithms. A relative error of the shape and an absolute error of ``a`` then
+        mean the same thing for a small kernel as for a large one.
+
+    Parameters
+    ----------
+    grid_points : int
+        Size ``n`` of the training grid ``np.linspace(0, 1, n)``.
+    sensors : int
+        Number ``m`` of sensors (evenly spread grid points).
+    branch_hidden, trunk_hidden : sequence of int
+        Hidden widths of the branch and trunk networks.
+    trunk_features : int
+        Number of Fourier frequencies fed to the trunk with the location
+        (:class:`FourierFeatures`; ``0`` gives the plain trunk on ``x``).
+    latent : int
+        Latent width ``p`` (number of trunk basis functions).
+    activation : str
+        Nonlinearity, see :data:`ACTIVATIONS`.
+    trunk_final_activation : bool
+        Nonlinearity on the trunk output too (the paper's choice).
+    init : {"torch", "xavier", "kaiming"}
+        Weight initialization.
+    normalize_input : bool
+        Standardize the sensor values (else pass them raw).
+    input_components : int
+        If positive, whiten the standardized sensor values: project them on their first
+        ``input_components`` principal directions in the training set, scaled to unit
+        variance (the Chebyshev family spans only about a dozen directions). ``0`` keeps
+        the ``sensors`` values.
+    output_scaling : {"none", "pointwise", "amplitude"}
+        How the output is scaled, see above.
+    learn_remainder : bool
+        The kernel equation ``k = -beta + beta * k`` gives the leading term ``-beta`` for
+        free. With ``True`` (default) the DeepONet learns only the remainder
+        ``k + beta = beta * k``, a convolution and therefore smoother than ``k``, and the
+        output is ``-beta + G(beta)`` (the scalings above then apply to the remainder).
+
+    Notes
+    -----
+    The normalization buffers start as the identity; :meth:`fit_normalization` sets them from
+    training data. They are part of ``state_dict`` and are saved with the weights.
+    """
+
+    def __init__(
+        self,
+        *,
+        grid_points: int,
+        sensors: int = 101,
+        branch_hidden: Sequence[int] = (512,),
+        trunk_hidden: Sequence[int] = (128,),
+        trunk_features: int = 16,
+        latent: int = 256,
+        activation: str = "silu",
+        trunk_final_activation: bool = False,
+        init: Initialization = "torch",
+        normalize_input: bool = True,
+        input_components: int = 0,
+        output_scaling: OutputScaling = "amplitude",
+        learn_remainder: bool = True,
+    ) -> None:
+        super().__init__()
+        if output_scaling not in OUTPUT_SCALINGS:
+            raise ValueError(
+                f"unknown output_scaling {output_scaling!r}; choose one of "
+                f"{', '.join(OUTPUT_SCALINGS)}"
+            )
+        grid, _ = check_grid(np.linspace(0.0, 1.0, grid_points))
+        if not 0 <= input_components <= sensors:
+            raise ValueError(f"need 0 <= input_components <= sensors, got {input_components}")
+        self.normalize_input = normalize_input
+        self.input_components = int(input_components)
+        self.features = FourierFeatures(trunk_features)
+        self.output_scaling = output_scaling
+        self.learn_remainder = bool(learn_remainder)
+        self.deeponet = DeepONet(
+            [input_components or sensors, *branch_hidden, latent],
+            [self.features.output_dimension(1), *trunk_hidden, latent],
+            activation,
+            trunk_final_activation=trunk_final_activation,
+            init=init,
+            extra_outputs=1 if output_scaling == "amplitude" else 0,
+        )
+        self.register_buffer("sensor_index", torch.as_tensor(sensor_indices(grid.size, sensors)))
+        self.register_buffer("locations", torch.as_tensor(2.0 * grid - 1.0, dtype=torch.float32))
+        self.register_buffer("input_shift", torch.zeros(sensors))
+        self.register_buffer("input_scale", torch.ones(sensors))
+        # whitening: the sensor values' leading principal directions, scaled to unit variance
+        self.register_buffer("input_projection", torch.eye(sensors)[: self.input_components])
+        self.register_buffer("output_shift", torch.zeros(grid.size))
+        self.register_buffer("output_scale", torch.ones(grid.size))
+        # log-amplitude shift and scale (used by output_scaling="amplitude")
+        self.register_buffer("amplitude_stats", torch.tensor([0.0, 1.0]))
+
+    @property
+    def grid_points(self) -> int:
+        """Size of the training grid."""
+        return int(self.locations.numel())
+
+    def fit_normalization(self, beta: ArrayLike, kernel: ArrayLike) -> None:
+        """Set the input and output statistics from training data.
+
+        Parameters
+        ----------
+        beta, kernel : array_like, shape (samples, n)
+            Training inputs and labels on the training grid.
+        """
+        beta_t = torch.as_tensor(np.asarray(beta), dtype=torch.float64)
+        kernel_t = torch.as_tensor(np.asarray(kernel), dtype=torch.float64)
+        n = self.grid_points
+        if beta_t.ndim != 2 or beta_t.shape != kernel_t.shape or beta_t.shape[1] != n:
+            raise ValueError(
+                f"beta and kernel must both have shape (samples, {n}), "
+                f"got {tuple(beta_t.shape)} and {tuple(kernel_t.shape)}"
+            )
+        if self.learn_remainder:
+            kernel_t = kernel_t + beta_t
+        with torch.no_grad():
+            if self.normalize_input or self.input_components:
+                at_sensors = beta_t[:, self.sensor_index]
+                self.input_shift.copy_(at_sensors.mean(0))
+                self.input_scale.copy_(at_sensors.std(0).clamp_min(1e-6))
+            if self.input_components:
+                centred = beta_t[:, self.sensor_index] - self.input_shift
+                centred = centred / self.input_scale
+                _, singular, directions = torch.linalg.svd(centred, full_matrices=False)
+                r = self.input_components
+                spread = singular[:r] / math.sqrt(max(centred.shape[0] - 1, 1))
+                self.input_projection.copy_(directions[:r] / spread.clamp_min(1e-12)[:, None])
+            if self.output_scaling == "amplitude":
+                rms = kernel_t.square().mean(1).sqrt().clamp_min(1e-12)
+                log_rms = rms.log()
+                self.amplitude_stats.copy_(torch.stack([log_rms.mean(), log_rms.std()]))
+                kernel_t = kernel_t / rms[:, None]
+            if self.output_scaling != "none":
+                self.output_shift.copy_(kernel_t.mean(0))
+                scale = kernel_t.std(0)
+                self.output_scale.copy_(scale.clamp_min(1e-6 * float(scale.max())))
+
+    def forward(self, beta: torch.Tensor, query: torch.Tensor | None = None) -> torch.Tensor:
+        """Predict the kernel.
+
+        Parameters
+        ----------
+        beta : Tensor, shape (batch, n)
+            Recirculation coefficients on the training grid.
+        query : Tensor of int64, shape (q,), optional
+            Grid indices at which to evaluate ``k``; all ``n`` by default (training samples
+            a random subset per step).
+
+        Returns
+        -------
+        Tensor, shape (batch, n) or (batch, q)
+        """
+        if beta.ndim != 2 or beta.shape[1] != self.grid_points:
+            raise ValueError(
+                f"beta must have shape (batch, {self.grid_points}), got {tuple(beta.shape)}"
+            )
+        sensors = (beta[:, self.sensor_index].float() - self.input_shift) / self.input_scale
+        if self.input_components:
+            sensors = sensors @ self.input_projection.T
+        index = slice(None) if query is None else query
+        locations = self.features(self.locations[index, None])
+        standardized, extra = self.deeponet(sensors, locations, return_extra=True)
+        output = self.output_shift[index] + self.output_scale[index] * standardized
+        if self.output_scaling == "amplitude":
+            shift, scale = self.amplitude_stats
+            output = torch.exp(shift + scale * extra[:, :1]) * output
+        if self.learn_remainder:
+            output = output - beta[:, index].to(output.dtype)
+        return output
+
+
+def parameter_table(network: nn.Module) -> list[tuple[str, tuple[int, ...], int]]:
+    """``(name, shape, count)`` of every trainable parameter, for display."""
+    return [
+        (name, tuple(p.shape), p.numel())
+        for name, p in network.named_parameters()
+        if p.requires_grad
+    ]
+
+
+def paper_parameter_count(sensors: int = 1000) -> int:
+    """Parameters of the paper's DeepONet: branch ``[m, 512, 256]``, trunk ``[1, 128, 256]``."""
+    branch = sensors * 512 + 512 + 512 * 256 + 256
+    trunk = 1 * 128 + 128 + 128 * 256 + 256
+    return branch + trunk + 1
+
+
+__all__ = [
+    "ACTIVATIONS",
+    "MLP",
+    "DeepONet",
+    "FourierFeatures",
+    "KernelDeepONet",
+    "activation_module",
+    "paper_parameter_count",
+    "parameter_table",
+    "sensor_indices",
+]

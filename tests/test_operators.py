@@ -1,0 +1,233 @@
+"""Networks of the learned operators: shapes, options, normalization, save and load."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nobackstep_tutorial import OutOfDistributionWarning, chebyshev_beta, solve_kernel
+from nobackstep_tutorial.operators import (
+    MLP,
+    DeepONet,
+    FourierFeatures,
+    KernelDeepONet,
+    paper_parameter_count,
+    sensor_indices,
+)
+from nobackstep_tutorial.pretrained import (
+    ARCHITECTURES,
+    count_parameters,
+    load_pretrained,
+    save_pretrained,
+)
+
+METADATA = {
+    "train_seconds": 0.0,
+    "parameters": 0,
+    "train_rel_l2": 0.0,
+    "test_rel_l2": 0.0,
+    "config": {},
+    "seed": 0,
+    "torch_version": torch.__version__,
+    "device": "cpu",
+}
+SMALL = {
+    "grid_points": 41,
+    "sensors": 11,
+    "branch_hidden": [16],
+    "trunk_hidden": [16],
+    "trunk_features": 4,
+    "latent": 8,
+    "input_components": 5,
+}
+
+
+def small_data(n: int = 41, samples: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    x = np.linspace(0, 1, n)
+    beta = chebyshev_beta(x, np.linspace(2, 10, samples))
+    return beta, solve_kernel(beta, x, "richardson")
+
+
+def test_mlp_layers_and_options() -> None:
+    net = MLP([3, 5, 2], "tanh", final_activation=True, init="xavier")
+    assert [type(m).__name__ for m in net] == ["Linear", "Tanh", "Linear", "Tanh"]
+    assert torch.all(net[0].bias == 0)
+    assert net(torch.zeros(4, 3)).shape == (4, 2)
+    with pytest.raises(ValueError, match="activation"):
+        MLP([3, 2], "swish")
+    with pytest.raises(ValueError, match="two positive widths"):
+        MLP([3])
+    with pytest.raises(ValueError, match="init"):
+        MLP([3, 2], init="orthogonal")
+
+
+def test_deeponet_shapes_shared_and_batched_locations() -> None:
+    torch.manual_seed(0)
+    net = DeepONet([7, 16, 8], [2, 16, 8], "silu", extra_outputs=2)
+    sensors = torch.randn(5, 7)
+    shared = torch.rand(11, 2)
+    out, extra = net(sensors, shared, return_extra=True)
+    assert out.shape == (5, 11) and extra.shape == (5, 2)
+    batched = net(sensors, shared.expand(5, 11, 2))
+    assert torch.allclose(batched, out, atol=1e-6)
+    with pytest.raises(ValueError, match="latent width"):
+        DeepONet([7, 8], [1, 9])
+
+
+def test_deeponet_is_the_inner_product_plus_bias() -> None:
+    torch.manual_seed(1)
+    net = DeepONet([4, 6], [1, 6], "relu")
+    with torch.no_grad():
+        net.bias.fill_(0.5)
+    sensors, y = torch.randn(3, 4), torch.rand(9, 1)
+    expected = net.branch(sensors) @ net.trunk(y).T + 0.5
+    assert torch.allclose(net(sensors, y), expected)
+
+
+def test_fourier_features() -> None:
+    features = FourierFeatures(3)
+    y = torch.tensor([[-1.0], [1.0]])
+    out = features(y)
+    assert out.shape == (2, features.output_dimension(1)) == (2, 7)
+    # t = 0 at y = -1: sines vanish, cosines are one
+    assert torch.allclose(out[0], torch.tensor([-1.0, 0, 0, 0, 1, 1, 1]), atol=1e-6)
+    assert FourierFeatures(0)(y) is y
+    with pytest.raises(ValueError):
+        FourierFeatures(-1)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(2, 400), st.data())
+def test_sensor_indices_spread_over_the_grid(n: int, data) -> None:
+    m = data.draw(st.integers(2, n))
+    index = sensor_indices(n, m)
+    assert index[0] == 0 and index[-1] == n - 1
+    assert np.all(np.diff(index) >= 1) and index.size == m
+
+
+def test_sensor_indices_reject_bad_counts() -> None:
+    with pytest.raises(ValueError, match="sensors"):
+        sensor_indices(10, 11)
+    with pytest.raises(ValueError, match="sensors"):
+        sensor_indices(10, 1)
+
+
+def test_paper_parameter_count() -> None:
+    assert paper_parameter_count(1000) == 677_121  # the figure measured on the published code
+    net = DeepONet([1000, 512, 256], [1, 128, 256], "relu", trunk_final_activation=True)
+    assert count_parameters(net) == paper_parameter_count(1000)
+
+
+@pytest.mark.parametrize("scaling", ["none", "pointwise", "amplitude"])
+@pytest.mark.parametrize("remainder", [False, True])
+def test_kernel_deeponet_shapes_and_queries(scaling: str, remainder: bool) -> None:
+    torch.manual_seed(0)
+    beta, kernel = small_data()
+    net = KernelDeepONet(**SMALL, output_scaling=scaling, learn_remainder=remainder)
+    net.fit_normalization(beta, kernel)
+    tensor = torch.as_tensor(beta, dtype=torch.float32)
+    full = net(tensor)
+    assert full.shape == beta.shape
+    query = torch.tensor([0, 7, 40])
+    assert torch.allclose(net(tensor, query), full[:, query], atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="shape"):
+        net(tensor[:, :-1])
+
+
+def test_kernel_deeponet_normalization_statistics() -> None:
+    beta, kernel = small_data()
+    net = KernelDeepONet(**SMALL, output_scaling="pointwise", learn_remainder=False)
+    net.fit_normalization(beta, kernel)
+    index = sensor_indices(41, 11)
+    assert np.allclose(net.input_shift.numpy(), beta[:, index].mean(0), atol=1e-5)
+    assert np.allclose(net.output_shift.numpy(), kernel.mean(0), rtol=1e-5, atol=1e-4)
+    # the whitened training inputs have unit variance along each kept direction
+    z = (torch.as_tensor(beta[:, index], dtype=torch.float32) - net.input_shift) / net.input_scale
+    white = z @ net.input_projection.T
+    assert torch.allclose(white.std(0), torch.ones(5), atol=1e-3)
+    with pytest.raises(ValueError, match="shape"):
+        net.fit_normalization(beta[:, :-1], kernel[:, :-1])
+
+
+def test_kernel_deeponet_rejects_bad_options() -> None:
+    with pytest.raises(ValueError, match="output_scaling"):
+        KernelDeepONet(**SMALL, output_scaling="log")
+    with pytest.raises(ValueError, match="input_components"):
+        KernelDeepONet(**{**SMALL, "input_components": 12})
+    with pytest.raises(TypeError, match="keyword"):
+        KernelDeepONet(41)
+
+
+def test_kernel_deeponet_is_registered() -> None:
+    assert ARCHITECTURES["deeponet"] is KernelDeepONet
+    net = KernelDeepONet(**SMALL)
+    assert net.architecture == "deeponet" and net.init_kwargs == SMALL
+    json.dumps(net.init_kwargs)
+
+
+@pytest.fixture
+def saved_kernel_operator(tmp_path):
+    torch.manual_seed(3)
+    beta, kernel = small_data()
+    net = KernelDeepONet(**SMALL)
+    net.fit_normalization(beta, kernel)
+    save_pretrained(
+        "k",
+        net,
+        kind="kernel",
+        x=np.linspace(0, 1, 41),
+        bound=6.0,
+        metadata=METADATA,
+        data_dir=tmp_path,
+    )
+    return tmp_path, net, beta
+
+
+def test_kernel_operator_round_trip_is_identical(saved_kernel_operator) -> None:
+    folder, net, beta = saved_kernel_operator
+    operator = load_pretrained("k", folder)
+    with torch.no_grad():
+        expected = net(torch.as_tensor(beta, dtype=torch.float32)).double().numpy()
+    assert np.array_equal(operator(beta), expected)
+    assert np.allclose(operator(beta[3]), expected[3], rtol=1e-5, atol=1e-5)  # batch of one
+    # the normalization buffers travel with the weights
+    for name, value in net.state_dict().items():
+        assert torch.equal(operator.network.state_dict()[name], value), name
+
+
+def test_kernel_operator_rejects_corrupted_and_mismatched_files(saved_kernel_operator) -> None:
+    folder = saved_kernel_operator[0]
+    record = json.loads((folder / "k.json").read_text())
+    record["architecture_kwargs"]["latent"] = 9
+    (folder / "k.json").write_text(json.dumps(record))
+    with pytest.raises(ValueError, match="do not fit"):
+        load_pretrained("k", folder)
+    weights = folder / "k.pt"
+    data = bytearray(weights.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    weights.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="checksum"):
+        load_pretrained("k", folder)
+
+
+def test_learned_operator_checks_shapes_and_bound(saved_kernel_operator) -> None:
+    operator = load_pretrained("k", saved_kernel_operator[0])
+    x = operator.x
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert operator(chebyshev_beta(x, 4.0)).shape == (41,)
+        assert operator(chebyshev_beta(x, np.array([3.0, 5.0]))).shape == (2, 41)
+    with pytest.warns(OutOfDistributionWarning, match="training bound"):
+        operator(chebyshev_beta(x, 4.0, amplitude=7.0))
+    with pytest.raises(ValueError, match="shape"):
+        operator(np.zeros(40))
+    with pytest.raises(ValueError, match="shape"):
+        operator(np.zeros((2, 3, 41)))
+    with pytest.raises(ValueError, match="non-finite"):
+        operator(np.full(41, np.inf))
