@@ -124,12 +124,13 @@ def test_paper_parameter_count() -> None:
     assert count_parameters(net) == paper_parameter_count(1000)
 
 
+@pytest.mark.parametrize("trunk", ["network", "pod"])
 @pytest.mark.parametrize("scaling", ["none", "pointwise", "amplitude"])
 @pytest.mark.parametrize("remainder", [False, True])
-def test_kernel_deeponet_shapes_and_queries(scaling: str, remainder: bool) -> None:
+def test_kernel_deeponet_shapes_and_queries(trunk: str, scaling: str, remainder: bool) -> None:
     torch.manual_seed(0)
     beta, kernel = small_data()
-    net = KernelDeepONet(**SMALL, output_scaling=scaling, learn_remainder=remainder)
+    net = KernelDeepONet(**SMALL, trunk=trunk, output_scaling=scaling, learn_remainder=remainder)
     net.fit_normalization(beta, kernel)
     tensor = torch.as_tensor(beta, dtype=torch.float32)
     full = net(tensor)
@@ -155,11 +156,39 @@ def test_kernel_deeponet_normalization_statistics() -> None:
         net.fit_normalization(beta[:, :-1], kernel[:, :-1])
 
 
+def test_pod_trunk_is_the_principal_basis_of_the_training_kernels() -> None:
+    beta, kernel = small_data(samples=30)
+    net = KernelDeepONet(**SMALL, trunk="pod", output_scaling="none")
+    net.fit_normalization(beta, kernel)
+    basis = net.basis.double().numpy()
+    gram = basis.T @ basis
+    # orthogonal modes, scaled by the standard deviation of their coefficients
+    assert np.allclose(gram, np.diag(np.diag(gram)), atol=1e-3 * gram.max())
+    assert np.all(np.diff(np.diag(gram)) <= 1e-6 * gram.max())
+    centred = kernel - kernel.mean(0)
+    coefficients = centred @ basis / np.diag(gram)
+    assert np.allclose(coefficients.std(0, ddof=1), 1.0, rtol=1e-3)
+    with pytest.raises(ValueError, match="training samples"):
+        net.fit_normalization(beta[:5], kernel[:5])
+    with pytest.raises(ValueError, match="POD"):
+        KernelDeepONet(**{**SMALL, "latent": 42}, trunk="pod")
+
+
+def test_deeponet_with_a_given_basis() -> None:
+    net = DeepONet([3, 4], None)
+    assert net.trunk is None
+    basis = torch.randn(6, 4)
+    sensors = torch.randn(2, 3)
+    assert torch.allclose(net(sensors, basis), net.branch(sensors) @ basis.T)
+
+
 def test_kernel_deeponet_rejects_bad_options() -> None:
     with pytest.raises(ValueError, match="output_scaling"):
         KernelDeepONet(**SMALL, output_scaling="log")
     with pytest.raises(ValueError, match="input_components"):
         KernelDeepONet(**{**SMALL, "input_components": 12})
+    with pytest.raises(ValueError, match="trunk"):
+        KernelDeepONet(**SMALL, trunk="fourier")
     with pytest.raises(TypeError, match="keyword"):
         KernelDeepONet(41)
 

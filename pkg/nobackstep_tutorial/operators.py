@@ -40,6 +40,8 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {
 Initialization = Literal["torch", "xavier", "kaiming"]
 OutputScaling = Literal["none", "pointwise", "amplitude"]
 OUTPUT_SCALINGS: tuple[str, ...] = ("none", "pointwise", "amplitude")
+Trunk = Literal["network", "pod"]
+TRUNKS: tuple[str, ...] = ("network", "pod")
 
 
 def activation_module(name: str) -> nn.Module:
@@ -104,9 +106,12 @@ class DeepONet(nn.Module):
     ----------
     branch_layers : sequence of int
         Branch widths, from the number of sensors ``m`` to the latent width ``p``.
-    trunk_layers : sequence of int
+    trunk_layers : sequence of int or None
         Trunk widths, from the location dimension ``d`` (1 for a function of ``x``, 2 for a
-        kernel of ``(x, y)``) to the same ``p``.
+        kernel of ``(x, y)``) to the same ``p``. ``None`` makes a DeepONet with a fixed,
+        precomputed basis (such as the POD-DeepONet of Lu et al. 2022, whose basis is the
+        principal components of the training outputs): :meth:`forward` then takes the basis
+        values at the locations in place of the locations.
     activation : str
         Nonlinearity of both networks.
     trunk_final_activation : bool
@@ -123,7 +128,7 @@ class DeepONet(nn.Module):
     def __init__(
         self,
         branch_layers: Sequence[int],
-        trunk_layers: Sequence[int],
+        trunk_layers: Sequence[int] | None,
         activation: str = "relu",
         *,
         trunk_final_activation: bool = False,
@@ -132,7 +137,7 @@ class DeepONet(nn.Module):
         dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
-        if branch_layers[-1] != trunk_layers[-1]:
+        if trunk_layers is not None and branch_layers[-1] != trunk_layers[-1]:
             raise ValueError(
                 "branch and trunk must end with the same latent width p, got "
                 f"{branch_layers[-1]} and {trunk_layers[-1]}"
@@ -143,12 +148,16 @@ class DeepONet(nn.Module):
         self.extra_outputs = int(extra_outputs)
         widths = [*branch_layers[:-1], self.latent + self.extra_outputs]
         self.branch = MLP(widths, activation, init=init, dtype=dtype)
-        self.trunk = MLP(
-            trunk_layers,
-            activation,
-            final_activation=trunk_final_activation,
-            init=init,
-            dtype=dtype,
+        self.trunk = (
+            None
+            if trunk_layers is None
+            else MLP(
+                trunk_layers,
+                activation,
+                final_activation=trunk_final_activation,
+                init=init,
+                dtype=dtype,
+            )
         )
         self.bias = nn.Parameter(torch.zeros((), dtype=dtype))
 
@@ -163,7 +172,8 @@ class DeepONet(nn.Module):
             Input functions at the sensors.
         locations : Tensor, shape (q, d) or (batch, q, d)
             Where to evaluate the output functions: shared by the batch, or one set per
-            input function.
+            input function. Without a trunk network: the basis values there, shape
+            (q, p) or (batch, q, p).
         return_extra : bool
             Also return the extra branch outputs.
 
@@ -175,7 +185,7 @@ class DeepONet(nn.Module):
         """
         branch = self.branch(sensors)
         coefficients, extra = branch[:, : self.latent], branch[:, self.latent :]
-        basis = self.trunk(locations)
+        basis = locations if self.trunk is None else self.trunk(locations)
         if basis.ndim == 2:
             output = coefficients @ basis.T + self.bias
         else:
@@ -239,8 +249,11 @@ class KernelDeepONet(nn.Module):
 
     The network reads ``beta`` on the full training grid, keeps the values at ``sensors``
     evenly spaced points, standardizes them with the training set's mean and standard
-    deviation at each sensor, and passes them to a :class:`DeepONet` whose trunk reads the
-    location mapped to ``[-1, 1]``. The output is scaled in one of three ways:
+    deviation at each sensor, and passes them to a :class:`DeepONet`. Its trunk is either a
+    network that reads the location mapped to ``[-1, 1]`` (``trunk="network"``, the
+    classical DeepONet) or the first ``latent`` principal components of the (scaled)
+    training kernels (``trunk="pod"``, the POD-DeepONet). The output is scaled in one of
+    three ways:
 
     ``"none"``
         ``k(x) = G(beta)(x)``, the plain DeepONet.
@@ -265,11 +278,17 @@ class KernelDeepONet(nn.Module):
         Number ``m`` of sensors (evenly spread grid points).
     branch_hidden, trunk_hidden : sequence of int
         Hidden widths of the branch and trunk networks.
+    trunk : {"network", "pod"}
+        A trunk network on the location, or the POD basis of the training outputs (set by
+        :meth:`fit_normalization` from the centred training outputs (after the amplitude
+        scaling, if any, but without the pointwise one), each mode scaled so that the
+        branch's coefficients have unit variance; ``trunk_hidden``, ``trunk_features`` and
+        ``trunk_final_activation`` are then unused).
     trunk_features : int
         Number of Fourier frequencies fed to the trunk with the location
         (:class:`FourierFeatures`; ``0`` gives the plain trunk on ``x``).
     latent : int
-        Latent width ``p`` (number of trunk basis functions).
+        Latent width ``p`` (number of trunk basis functions, or of POD modes).
     activation : str
         Nonlinearity, see :data:`ACTIVATIONS`.
     trunk_final_activation : bool
@@ -287,7 +306,7 @@ class KernelDeepONet(nn.Module):
         How the output is scaled, see above.
     learn_remainder : bool
         The kernel equation ``k = -beta + beta * k`` gives the leading term ``-beta`` for
-        free. With ``True`` (default) the DeepONet learns only the remainder
+        free. With ``True`` the DeepONet learns only the remainder
         ``k + beta = beta * k``, a convolution and therefore smoother than ``k``, and the
         output is ``-beta + G(beta)`` (the scalings above then apply to the remainder).
 
@@ -303,6 +322,7 @@ class KernelDeepONet(nn.Module):
         grid_points: int,
         sensors: int = 101,
         branch_hidden: Sequence[int] = (512,),
+        trunk: Trunk = "network",
         trunk_hidden: Sequence[int] = (128,),
         trunk_features: int = 16,
         latent: int = 256,
@@ -312,7 +332,7 @@ class KernelDeepONet(nn.Module):
         normalize_input: bool = True,
         input_components: int = 0,
         output_scaling: OutputScaling = "amplitude",
-        learn_remainder: bool = True,
+        learn_remainder: bool = False,
     ) -> None:
         super().__init__()
         if output_scaling not in OUTPUT_SCALINGS:
@@ -320,7 +340,11 @@ class KernelDeepONet(nn.Module):
                 f"unknown output_scaling {output_scaling!r}; choose one of "
                 f"{', '.join(OUTPUT_SCALINGS)}"
             )
+        if trunk not in TRUNKS:
+            raise ValueError(f"unknown trunk {trunk!r}; choose one of {', '.join(TRUNKS)}")
         grid, _ = check_grid(np.linspace(0.0, 1.0, grid_points))
+        if trunk == "pod" and not 1 <= latent <= grid.size:
+            raise ValueError(f"a POD trunk needs 1 <= latent <= {grid.size} modes, got {latent}")
         if not 0 <= input_components <= sensors:
             raise ValueError(f"need 0 <= input_components <= sensors, got {input_components}")
         self.normalize_input = normalize_input
@@ -328,9 +352,10 @@ class KernelDeepONet(nn.Module):
         self.features = FourierFeatures(trunk_features)
         self.output_scaling = output_scaling
         self.learn_remainder = bool(learn_remainder)
+        self.trunk = trunk
         self.deeponet = DeepONet(
             [input_components or sensors, *branch_hidden, latent],
-            [self.features.output_dimension(1), *trunk_hidden, latent],
+            None if trunk == "pod" else [self.features.output_dimension(1), *trunk_hidden, latent],
             activation,
             trunk_final_activation=trunk_final_activation,
             init=init,
@@ -346,6 +371,8 @@ class KernelDeepONet(nn.Module):
         self.register_buffer("output_scale", torch.ones(grid.size))
         # log-amplitude shift and scale (used by output_scaling="amplitude")
         self.register_buffer("amplitude_stats", torch.tensor([0.0, 1.0]))
+        # POD basis on the grid (trunk="pod")
+        self.register_buffer("basis", torch.zeros(grid.size if trunk == "pod" else 0, latent))
 
     @property
     def grid_points(self) -> int:
@@ -387,10 +414,19 @@ class KernelDeepONet(nn.Module):
                 log_rms = rms.log()
                 self.amplitude_stats.copy_(torch.stack([log_rms.mean(), log_rms.std()]))
                 kernel_t = kernel_t / rms[:, None]
-            if self.output_scaling != "none":
+            if self.output_scaling != "none" or self.trunk == "pod":
                 self.output_shift.copy_(kernel_t.mean(0))
+            if self.output_scaling != "none" and self.trunk != "pod":
                 scale = kernel_t.std(0)
                 self.output_scale.copy_(scale.clamp_min(1e-6 * float(scale.max())))
+            if self.trunk == "pod":
+                standardized = (kernel_t - self.output_shift.double()) / self.output_scale.double()
+                _, singular, modes = torch.linalg.svd(standardized, full_matrices=False)
+                p = self.basis.shape[1]
+                if singular.numel() < p:
+                    raise ValueError(f"{p} POD modes need at least {p} training samples")
+                spread = singular[:p] / math.sqrt(max(standardized.shape[0] - 1, 1))
+                self.basis.copy_((modes[:p] * spread[:, None]).T)
 
     def forward(self, beta: torch.Tensor, query: torch.Tensor | None = None) -> torch.Tensor:
         """Predict the kernel.
@@ -415,7 +451,10 @@ class KernelDeepONet(nn.Module):
         if self.input_components:
             sensors = sensors @ self.input_projection.T
         index = slice(None) if query is None else query
-        locations = self.features(self.locations[index, None])
+        if self.trunk == "pod":
+            locations = self.basis[index]
+        else:
+            locations = self.features(self.locations[index, None])
         standardized, extra = self.deeponet(sensors, locations, return_extra=True)
         output = self.output_shift[index] + self.output_scale[index] * standardized
         if self.output_scaling == "amplitude":

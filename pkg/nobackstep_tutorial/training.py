@@ -148,6 +148,7 @@ def train_network(
     eval_every: int = 0,
     progress: bool | None = None,
     description: str = "training",
+    threads: int | None = None,
 ) -> TrainingHistory:
     """Train ``model`` by minibatch Adam, optionally finished by full-batch L-BFGS.
 
@@ -192,6 +193,11 @@ def train_network(
         Show a tqdm progress bar; ``None`` shows it only on a terminal.
     description : str
         Progress-bar label.
+    threads : int, optional
+        Number of torch threads during training (restored afterwards); ``None`` keeps the
+        current setting. On a small shared CPU, one thread is often much faster for small
+        networks: the threads of a parallel matrix product wait for each other whenever
+        another process holds a core.
 
     Returns
     -------
@@ -212,6 +218,57 @@ def train_network(
         )
     if schedule not in SCHEDULES:
         raise ValueError(f"unknown schedule {schedule!r}; choose one of {', '.join(SCHEDULES)}")
+    previous_threads = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        return _train(
+            model,
+            loss_fn,
+            data,
+            epochs,
+            batch_size,
+            lr,
+            weight_decay,
+            schedule,
+            final_lr_fraction,
+            step_epochs,
+            step_factor,
+            seed,
+            lbfgs_rounds,
+            lbfgs_iterations,
+            lbfgs_loss_fn,
+            eval_fn,
+            eval_every,
+            progress,
+            description,
+        )
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(
+    model: nn.Module,
+    loss_fn: Callable[..., torch.Tensor],
+    data: Sequence[torch.Tensor],
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    weight_decay: float,
+    schedule: str,
+    final_lr_fraction: float,
+    step_epochs: int,
+    step_factor: float,
+    seed: int,
+    lbfgs_rounds: int,
+    lbfgs_iterations: int,
+    lbfgs_loss_fn: Callable[..., torch.Tensor] | None,
+    eval_fn: Callable[[nn.Module], float] | None,
+    eval_every: int,
+    progress: bool | None,
+    description: str,
+) -> TrainingHistory:
+    samples = int(data[0].shape[0])
     torch.manual_seed(seed)
     shuffler = torch.Generator().manual_seed(seed)
     history = TrainingHistory()
@@ -314,7 +371,8 @@ BETA_TO_K_DATA: dict[str, Any] = {
 BETA_TO_K_NETWORK: dict[str, Any] = {
     "grid_points": 1001,
     "sensors": 101,
-    "branch_hidden": [512],
+    "branch_hidden": [256, 256],
+    "trunk": "network",
     "trunk_hidden": [128],
     "trunk_features": 16,
     "latent": 256,
@@ -322,21 +380,23 @@ BETA_TO_K_NETWORK: dict[str, Any] = {
     "trunk_final_activation": False,
     "init": "torch",
     "normalize_input": True,
-    "input_components": 12,
+    "input_components": 0,
     "output_scaling": "amplitude",
-    "learn_remainder": True,
+    "learn_remainder": False,
 }
 #: Training recipe of the shipped operator (keyword arguments of :func:`fit_kernel_operator`).
 BETA_TO_K_TRAINING: dict[str, Any] = {
-    "epochs": 60,
-    "batch_size": 30,
-    "lr": 1e-3,
+    "epochs": 1000,
+    "batch_size": 50,
+    "lr": 3e-3,
     "weight_decay": 0.0,
     "schedule": "cosine",
     "query_points": 128,
-    "lbfgs_rounds": 0,
-    "lbfgs_iterations": 25,
+    "stratified": True,
+    "lbfgs_rounds": 5,
+    "lbfgs_iterations": 40,
     "seed": 0,
+    "threads": 1,
 }
 
 
@@ -346,20 +406,35 @@ class KernelLoss:
     Parameters
     ----------
     query_points : int or None
-        Number of distinct grid points drawn (from torch's global generator) at every call;
-        ``None`` or ``0`` evaluates the whole grid, deterministically.
+        About how many grid points to evaluate at each call; ``None`` or ``0`` evaluates the
+        whole grid, deterministically.
+    stratified : bool
+        ``True`` (default): every ``s``-th grid point from a random offset, with
+        ``s = ceil(n / query_points)``, so that each call samples the whole interval evenly;
+        ``False``: ``query_points`` distinct points drawn uniformly at random. Both draw from
+        torch's global generator.
     """
 
-    def __init__(self, query_points: int | None = None) -> None:
+    def __init__(self, query_points: int | None = None, *, stratified: bool = True) -> None:
         if query_points is not None and query_points < 0:
             raise ValueError(f"query_points must be non-negative, got {query_points}")
         self.query_points = query_points or None
+        self.stratified = stratified
+
+    def query(self, n: int) -> torch.Tensor | None:
+        """Grid indices for one call on a grid of ``n`` points (``None``: all of them)."""
+        if self.query_points is None or self.query_points >= n:
+            return None
+        if self.stratified:
+            stride = math.ceil(n / self.query_points)
+            offset = int(torch.randint(stride, ()))
+            return torch.arange(offset, n, stride)
+        return torch.randperm(n)[: self.query_points]
 
     def __call__(self, model: nn.Module, beta: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
-        n = kernel.shape[-1]
-        if self.query_points is None or self.query_points >= n:
+        query = self.query(kernel.shape[-1])
+        if query is None:
             return relative_l2_loss(model(beta), kernel)
-        query = torch.randperm(n)[: self.query_points]
         return relative_l2_loss(model(beta, query), kernel[:, query])
 
 
@@ -385,6 +460,7 @@ def fit_kernel_operator(
     batch_size: int,
     lr: float,
     query_points: int | None = None,
+    stratified: bool = True,
     weight_decay: float = 0.0,
     schedule: Schedule = "cosine",
     lbfgs_rounds: int = 0,
@@ -392,6 +468,7 @@ def fit_kernel_operator(
     seed: int = 0,
     eval_every: int = 0,
     progress: bool | None = None,
+    threads: int | None = 1,
 ) -> tuple[KernelDeepONet, TrainingHistory]:
     """Build a :class:`KernelDeepONet`, fit its normalization to ``train`` and train it.
 
@@ -408,10 +485,14 @@ def fit_kernel_operator(
         Passed to :func:`train_network`.
     query_points : int, optional
         Grid points per Adam step (:class:`KernelLoss`); L-BFGS always uses the whole grid.
+    stratified : bool
+        Evenly spread query points with a random offset (else uniformly random points).
     eval_every : int
         Test-error period in epochs.
     progress : bool or None
         Progress bar, see :func:`train_network`.
+    threads : int, optional
+        Torch threads while training (default one, see :func:`train_network`).
 
     Returns
     -------
@@ -433,7 +514,7 @@ def fit_kernel_operator(
 
     history = train_network(
         model,
-        KernelLoss(query_points),
+        KernelLoss(query_points, stratified=stratified),
         (beta, kernel),
         epochs=epochs,
         batch_size=batch_size,
@@ -448,6 +529,7 @@ def fit_kernel_operator(
         eval_every=eval_every,
         progress=progress,
         description="beta -> k",
+        threads=threads,
     )
     return model, history
 
@@ -512,7 +594,8 @@ def train_beta_to_k(data_dir: Path | None = None, *, progress: bool | None = Non
         "seed": BETA_TO_K_TRAINING["seed"],
         "torch_version": torch.__version__,
         "device": "cpu",
-        "threads": torch.get_num_threads(),
+        "threads": BETA_TO_K_TRAINING["threads"],
+        "threads_available": torch.get_num_threads(),
         "cpu_count": os.cpu_count(),
         "loadavg_before": [round(v, 2) for v in load_before],
         "loadavg_after": [round(v, 2) for v in load_after],
