@@ -15,6 +15,8 @@ from .bounds import (
     residual_bound,
 )
 from .kernels import backstepping_control, series_terms, solve_kernel
+from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
+from .pide_simulate import pide_kernel_controller, simulate_pide
 from .plants import chebyshev_beta, pide_f
 from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
@@ -37,8 +39,13 @@ __all__ = [
     "load_pretrained",
     "overshoot",
     "pide_f",
+    "pide_kernel_controller",
+    "pide_kernel_gradient",
     "residual_bound",
+    "richardson_pide_kernel",
     "series_terms",
     "simulate",
+    "simulate_pide",
     "solve_kernel",
+    "solve_pide_kernel",
 ]
