@@ -69,6 +69,20 @@ def test_richardson_is_fourth_order(reference) -> None:
     assert np.log2(errors[0] / errors[1]) > 3.7, errors
 
 
+def test_three_levels_are_sixth_order() -> None:
+    reference = richardson_pide_kernel(kernel_on(101), kernel_on(201), kernel_on(401))
+    errors = [
+        sup_error(
+            richardson_pide_kernel(kernel_on(n), kernel_on(2 * n - 1), kernel_on(4 * n - 3)),
+            reference,
+        )
+        for n in (26, 51)
+    ]
+    assert np.log2(errors[0] / errors[1]) > 5.5, errors
+    with pytest.raises(ValueError, match="refinement by two"):
+        richardson_pide_kernel(kernel_on(26), kernel_on(52))
+
+
 def test_published_zero_diagonal_does_not_converge_on_the_diagonal(reference) -> None:
     # The published code zeroes f(x, x): then k(x, x) = 0 instead of -integral f(s, s) ds.
     errors = [sup_error(kernel_on(n, "rectangle", zero_diagonal=True), reference) for n in (26, 51)]

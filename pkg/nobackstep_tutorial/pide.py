@@ -22,7 +22,8 @@ ordinary integral equation, and (B) gives its starting value on ``y = 0``.
     only through ``h^2 / 2`` times an upper-triangular matrix made of ``f``, the same matrix
     (restricted to its leading block) for every row, so it is inverted once; the boundary
     value (B) follows from the rest of the row in closed form. The error expands in even
-    powers of ``h``, so :func:`richardson_pide_kernel` makes it fourth order.
+    powers of ``h``, so :func:`richardson_pide_kernel` makes it fourth order (sixth with a
+    third grid).
 ``"rectangle"`` (first order)
     Explicit Euler along the characteristics with left-rectangle integrals: the scheme of the
     paper's published code (which also builds ``f`` with a zero diagonal; pass ``np.tril(f,
@@ -102,7 +103,9 @@ def _triangular_inverse(upper: FloatArray) -> FloatArray:
     flat = upper.reshape(-1, *upper.shape[-2:])
     inverse = np.empty_like(flat)
     for index, matrix in enumerate(flat):
-        inverse[index], info = dtrtri(matrix, lower=0)
+        # LAPACK works on Fortran-ordered arrays: invert the (lower) transpose, a free view.
+        transposed, info = dtrtri(matrix.T, lower=1)
+        inverse[index] = transposed.T
         if info != 0:
             raise ValueError("the implicit trapezoid step is singular: refine the grid")
     return inverse.reshape(upper.shape)
@@ -214,8 +217,13 @@ def solve_pide_kernel(
     raise ValueError(f"unknown method {method!r}; choose one of {', '.join(PIDE_METHODS)}")
 
 
-def richardson_pide_kernel(coarse: ArrayLike, fine: ArrayLike) -> FloatArray:
-    """Fourth-order kernel ``(4 K_{h/2} - K_h) / 3`` from trapezoid solutions on two grids.
+def richardson_pide_kernel(coarse: ArrayLike, fine: ArrayLike, *finer: ArrayLike) -> FloatArray:
+    """Extrapolated kernel from trapezoid solutions on grids refined by two (Romberg).
+
+    With two solutions, ``(4 K_{h/2} - K_h) / 3`` is fourth order; each further refinement
+    cancels the next even power of ``h`` (three solutions: sixth order). The trapezoid
+    scheme's error expands in even powers of ``h`` for smooth ``f`` and ``g``, which the
+    refinement tests of the package check.
 
     Parameters
     ----------
@@ -224,6 +232,8 @@ def richardson_pide_kernel(coarse: ArrayLike, fine: ArrayLike) -> FloatArray:
     fine : array_like, shape (..., 2n - 1, 2n - 1)
         The same problem (its ``f`` and ``g`` evaluated on the finer grid) on
         ``np.linspace(0, 1, 2n - 1)``.
+    *finer : array_like
+        Optionally the same problem on ``4n - 3``, ``8n - 7``, ... points.
 
     Returns
     -------
@@ -233,17 +243,23 @@ def richardson_pide_kernel(coarse: ArrayLike, fine: ArrayLike) -> FloatArray:
     Raises
     ------
     ValueError
-        If the shapes do not fit a refinement by two.
+        If the shapes do not fit successive refinements by two.
     """
-    low = np.asarray(coarse, dtype=np.float64)
-    high = np.asarray(fine, dtype=np.float64)
-    n = low.shape[-1]
-    if high.shape[-2:] != (2 * n - 1, 2 * n - 1) or high.shape[:-2] != low.shape[:-2]:
-        raise ValueError(
-            f"fine must be the same problem on 2n - 1 = {2 * n - 1} points, "
-            f"got shapes {low.shape} and {high.shape}"
-        )
-    return (4.0 * high[..., ::2, ::2] - low) / 3.0
+    levels = [np.asarray(k, dtype=np.float64) for k in (coarse, fine, *finer)]
+    n = levels[0].shape[-1]
+    table = []
+    for index, kernel in enumerate(levels):
+        size = (n - 1) * 2**index + 1
+        if kernel.shape[-2:] != (size, size) or kernel.shape[:-2] != levels[0].shape[:-2]:
+            raise ValueError(
+                f"solution {index} must be the same problem on {size} points (a refinement by "
+                f"two of the previous grid), got shape {kernel.shape}"
+            )
+        table.append(kernel[..., :: 2**index, :: 2**index])
+    for order in range(1, len(table)):
+        weight = 4.0**order
+        table = [(weight * table[j + 1] - table[j]) / (weight - 1.0) for j in range(len(table) - 1)]
+    return table[0]
 
 
 def pide_kernel_gradient(kernel: ArrayLike, x: ArrayLike) -> tuple[FloatArray, FloatArray]:

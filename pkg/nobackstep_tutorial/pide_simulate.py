@@ -171,10 +171,9 @@ def simulate_pide(
             f"dt = {dt:.4g} is too large for this plant: the implicit step needs "
             "dt g(0) / 2 < 1 and dt dx f(x, x) / 4 < 1"
         )
-    inverse_lower, info = dtrtri(implicit.T.copy(), lower=0)  # transpose: upper triangular
+    step_matrix, info = dtrtri(np.asfortranarray(implicit), lower=1)
     if info != 0:
         raise ValueError("the implicit step is singular; reduce dt")
-    step_matrix = inverse_lower.T
 
     starts, weights = _upwind_interpolation(grid.size, dt / h)
     stencil = starts[:, None] + np.arange(3)

@@ -13,7 +13,7 @@ import importlib
 from pathlib import Path
 
 # name -> "module:function" (relative to this package); each operator adds its own entry.
-TRAINERS: dict[str, str] = {}
+TRAINERS: dict[str, str] = {"f_to_k": "pide_operators:train_f_to_k"}
 
 
 def run(name: str, data_dir: Path | None = None) -> Path:
