@@ -48,3 +48,20 @@ def test_chapter_times_refuses_unknown_pages() -> None:
         timeout=60,
     )
     assert result.returncode != 0 and "book/nonexistent" in result.stderr
+
+
+def test_pide_benchmarks_quick_run() -> None:
+    for script, name in (
+        ("bench_pide.py", "pide"),
+        ("compare_pide_operators.py", "pide_operators"),
+    ):
+        result = subprocess.run(
+            [sys.executable, script, "--quick"],
+            cwd=BENCHMARKS,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert result.returncode == 0, result.stderr
+        rows = json.loads((BENCHMARKS / "results" / f"{name}.quick.json").read_text())["rows"]
+        assert all(row["seconds"] > 0 for row in rows)

@@ -15,6 +15,7 @@ from pathlib import Path
 # name -> "module:function" (relative to this package); each operator adds its own entry.
 TRAINERS: dict[str, str] = {
     "beta_to_k": "training:train_beta_to_k",
+    "f_to_k": "pide_operators:train_f_to_k",
 }
 
 
