@@ -9,13 +9,15 @@ from .bounds import (
     decay_rate,
     epsilon_star,
     feedback_epsilon_star,
+    feedback_lipschitz_constant,
     kernel_sup_bound,
     lipschitz_constant,
     overshoot,
     residual_bound,
 )
+from .feedback import feedback_law
 from .kernels import backstepping_control, series_terms, solve_kernel
-from .plants import chebyshev_beta, pide_f
+from .plants import chebyshev_beta, pide_f, random_smooth_functions
 from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
 
@@ -31,12 +33,15 @@ __all__ = [
     "decay_rate",
     "epsilon_star",
     "feedback_epsilon_star",
+    "feedback_law",
+    "feedback_lipschitz_constant",
     "kernel_controller",
     "kernel_sup_bound",
     "lipschitz_constant",
     "load_pretrained",
     "overshoot",
     "pide_f",
+    "random_smooth_functions",
     "residual_bound",
     "series_terms",
     "simulate",

@@ -21,6 +21,7 @@ __all__ = [
     "decay_rate",
     "epsilon_star",
     "feedback_epsilon_star",
+    "feedback_lipschitz_constant",
     "kernel_sup_bound",
     "lipschitz_constant",
     "overshoot",
@@ -134,3 +135,15 @@ def residual_bound(eps: ArrayLike, B_beta: ArrayLike, c: ArrayLike) -> FloatArra
     weight = _positive(c, "c")
     gain = (1.0 + _nonnegative(B_beta, "B_beta")) * np.exp(weight / 2) / np.sqrt(weight)
     return gain * _nonnegative(eps, "eps")
+
+
+def feedback_lipschitz_constant(B_beta: ArrayLike, B_u: ArrayLike) -> FloatArray:
+    """Lipschitz constant ``B_beta e^{B_beta} + B_u e^{3 B_beta}`` of ``(beta, u) -> U`` (Lemma 4).
+
+    It bounds ``|U(beta1, u1) - U(beta2, u2)|`` by this constant times
+    ``max(||beta1 - beta2||_inf, ||u1 - u2||_inf)`` for ``||beta_i||_inf <= B_beta`` and
+    ``||u_i||_inf <= B_u``: the first term is the kernel bound (the sensitivity to ``u``), the
+    second the state bound times the kernel operator's Lipschitz constant (Lemma 1).
+    """
+    b_beta = _nonnegative(B_beta, "B_beta")
+    return b_beta * np.exp(b_beta) + _nonnegative(B_u, "B_u") * np.exp(3.0 * b_beta)

@@ -93,3 +93,89 @@ def pide_f(
     beta2 = chebyshev_beta(x, gamma2, amplitude)
     product = beta1[..., :, None] * beta2[..., None, :]
     return np.tril(product)
+
+
+SMOOTH_KINDS: tuple[str, ...] = ("chebyshev", "fourier")
+
+
+def _mode_basis(grid: FloatArray, kind: str, n_modes: int) -> FloatArray:
+    if kind == "chebyshev":
+        return np.polynomial.chebyshev.chebvander(2.0 * grid - 1.0, n_modes - 1).T
+    frequencies = np.pi * np.arange(1, (n_modes + 1) // 2 + 1)
+    waves = [np.ones_like(grid)]
+    for frequency in frequencies:
+        waves += [np.cos(frequency * grid), np.sin(frequency * grid)]
+    return np.array(waves[:n_modes])
+
+
+def random_smooth_functions(
+    x: ArrayLike,
+    n_samples: int,
+    sup_norm: ArrayLike,
+    rng: np.random.Generator | int,
+    *,
+    kind: str = "chebyshev",
+    n_modes: int = 12,
+    smoothness: float = 2.0,
+) -> FloatArray:
+    """Random smooth functions of controlled size: Lipschitz test and training states.
+
+    Each sample is a series ``sum_{j < n_modes} c_j phi_j(x)`` with independent
+    ``c_j ~ N(0, (1 + j)^(-2 smoothness))``, rescaled so that its sup norm on the grid equals
+    the requested ``sup_norm``. The basis is the Chebyshev polynomials ``T_j(2x - 1)`` or the
+    Fourier modes ``1, cos(pi x), sin(pi x), cos(2 pi x), ...``. A Chebyshev sample is a
+    polynomial of degree ``d = n_modes - 1`` and obeys Markov's inequality
+    ``||f'||_inf <= 2 d^2 ||f||_inf`` on [0, 1]: it is Lipschitz with a constant known in
+    advance, unlike white noise on the grid.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Uniform grid on [0, 1].
+    n_samples : int
+        Number of functions, at least 1.
+    sup_norm : float or array_like, shape (n_samples,)
+        Sup norm of each function on the grid (finite, non-negative).
+    rng : numpy.random.Generator or int
+        Source of randomness, or a seed for ``numpy.random.default_rng``.
+    kind : {"chebyshev", "fourier"}
+        The basis.
+    n_modes : int
+        Number of basis functions, at least 1.
+    smoothness : float
+        Non-negative decay exponent of the coefficients' standard deviations.
+
+    Returns
+    -------
+    ndarray, shape (n_samples, n)
+        ``max_i |f(x_i)| == sup_norm`` for every row.
+
+    Raises
+    ------
+    ValueError
+        For a bad grid, a non-positive ``n_samples`` or ``n_modes``, an unknown basis, a
+        negative ``smoothness``, or a ``sup_norm`` that is negative, non-finite or of the
+        wrong shape.
+    """
+    grid, _ = check_grid(x)
+    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    if isinstance(n_modes, bool) or int(n_modes) != n_modes or n_modes < 1:
+        raise ValueError(f"n_modes must be a positive integer, got {n_modes!r}")
+    if kind not in SMOOTH_KINDS:
+        raise ValueError(f"unknown kind {kind!r}; choose one of {', '.join(SMOOTH_KINDS)}")
+    if not (np.isfinite(smoothness) and smoothness >= 0):
+        raise ValueError(f"smoothness must be finite and non-negative, got {smoothness!r}")
+    norms = np.asarray(sup_norm, dtype=np.float64)
+    if norms.ndim > 1 or (norms.ndim == 1 and norms.size != n_samples):
+        raise ValueError(
+            f"sup_norm must be a scalar or have shape ({n_samples},), got shape {norms.shape}"
+        )
+    if not np.all(np.isfinite(norms)) or np.any(norms < 0):
+        raise ValueError(f"sup_norm must be finite and non-negative, got {sup_norm!r}")
+    generator = np.random.default_rng(rng)
+    scales = (1.0 + np.arange(n_modes)) ** (-float(smoothness))
+    coefficients = generator.standard_normal((int(n_samples), int(n_modes))) * scales
+    functions = coefficients @ _mode_basis(grid, kind, int(n_modes))
+    peaks = np.max(np.abs(functions), axis=-1, keepdims=True)
+    return functions / peaks * norms.reshape(-1, 1)

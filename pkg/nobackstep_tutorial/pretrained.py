@@ -44,7 +44,7 @@ REQUIRED_METADATA: tuple[str, ...] = (
 )
 ARCHITECTURES: dict[str, type[torch.nn.Module]] = {}
 # Modules whose import registers network classes (each learned operator adds its own).
-ARCHITECTURE_MODULES: tuple[str, ...] = ()
+ARCHITECTURE_MODULES: tuple[str, ...] = ("feedback_networks",)
 
 
 class OutOfDistributionWarning(UserWarning):

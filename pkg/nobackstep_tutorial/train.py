@@ -13,7 +13,11 @@ import importlib
 from pathlib import Path
 
 # name -> "module:function" (relative to this package); each operator adds its own entry.
-TRAINERS: dict[str, str] = {}
+TRAINERS: dict[str, str] = {
+    "feedback_law": "feedback_training:train_feedback_law",
+    "feedback_law_paper": "feedback_training:train_paper_recipe",
+    "feedback_law_paper_net": "feedback_training:train_paper_net_closed_loop",
+}
 
 
 def run(name: str, data_dir: Path | None = None) -> Path:

@@ -1,0 +1,189 @@
+"""Chapter 5's experiments: named data sets, the two learners, and the shipped feedback law.
+
+Every data set here is drawn from a fixed seed, on the grid of ``GRID_POINTS = 101`` points
+of the published code, so the comparison of :func:`train_and_evaluate` and the shipped
+operator of :func:`train_feedback_law` (``python -m nobackstep_tutorial.train
+feedback_law``) are reproducible. All training sets have 50,000 pairs and share their
+plants when they have the same number of them: only the states differ.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .feedback_data import FeedbackDataset, make_dataset, relative_l2
+from .feedback_networks import (
+    KernelQuadratureFeedback,
+    PaperFeedbackNet,
+    TrainingConfig,
+    count_parameters,
+    fit,
+    predict,
+)
+from .pretrained import save_pretrained
+
+GRID_POINTS = 101
+TRAIN_SEED = 1
+# name -> (recipe, plants, states per plant); 50,000 pairs each
+DATA_SETS: dict[str, tuple[str, int, int]] = {
+    "paper": ("paper", 100, 500),
+    "smooth": ("smooth", 100, 500),
+    "smooth, 500 plants": ("smooth", 500, 100),
+    "closed-loop, 500 plants": ("closed-loop", 500, 100),
+}
+# name -> (recipe, seed); 20 held-out plants x 200 states each
+TEST_SETS: dict[str, tuple[str, int]] = {
+    "smooth": ("smooth", 2),
+    "trajectories": ("trajectories", 3),
+    "white noise": ("paper", 4),
+}
+LEARNERS: tuple[str, ...] = ("paper-net", "kernel-quadrature")
+# The same budget for both learners (epochs, batch, optimizer, schedule, loss); each at the
+# better of the peak learning rates 1e-3 and 3e-3 in a 10-epoch trial.
+CONFIGS: dict[str, TrainingConfig] = {
+    "paper-net": TrainingConfig(epochs=20, batch_size=100, learning_rate=1e-3, seed=0),
+    "kernel-quadrature": TrainingConfig(epochs=20, batch_size=100, learning_rate=3e-3, seed=0),
+}
+SHIPPED = ("kernel-quadrature", "closed-loop, 500 plants")
+
+
+def grid() -> np.ndarray:
+    """The chapter's grid, ``np.linspace(0, 1, 101)``."""
+    return np.linspace(0.0, 1.0, GRID_POINTS)
+
+
+def training_set(name: str) -> FeedbackDataset:
+    """One of :data:`DATA_SETS`, drawn from the fixed seed ``TRAIN_SEED``."""
+    if name not in DATA_SETS:
+        raise ValueError(f"unknown data set {name!r}; choose one of {', '.join(DATA_SETS)}")
+    recipe, plants, states = DATA_SETS[name]
+    rng = np.random.default_rng(TRAIN_SEED)
+    return make_dataset(recipe, grid(), plants, rng, states_per_plant=states)
+
+
+def test_set(name: str) -> FeedbackDataset:
+    """One of :data:`TEST_SETS`: 20 plants never trained on, 200 states each."""
+    if name not in TEST_SETS:
+        raise ValueError(f"unknown test set {name!r}; choose one of {', '.join(TEST_SETS)}")
+    recipe, seed = TEST_SETS[name]
+    return make_dataset(recipe, grid(), 20, np.random.default_rng(seed), states_per_plant=200)
+
+
+def build_learner(name: str, n: int = GRID_POINTS) -> nn.Module:
+    """A fresh network: ``"paper-net"`` or ``"kernel-quadrature"``."""
+    if name == "paper-net":
+        return PaperFeedbackNet(n=n)
+    if name == "kernel-quadrature":
+        return KernelQuadratureFeedback(n=n)
+    raise ValueError(f"unknown learner {name!r}; choose one of {', '.join(LEARNERS)}")
+
+
+def evaluate(network: nn.Module, data: FeedbackDataset) -> dict[str, float]:
+    """Relative L2 error of ``U`` on a data set, and its largest absolute error."""
+    predicted = predict(network, *data.pairs())
+    return {
+        "rel_l2": relative_l2(predicted, data.U),
+        "max_abs": float(np.max(np.abs(predicted - data.U))),
+    }
+
+
+def train_and_evaluate(
+    learner: str, data_name: str, config: TrainingConfig | None = None
+) -> tuple[nn.Module, dict]:
+    """Train ``learner`` on the data set ``data_name`` and evaluate it on every test set.
+
+    ``config`` defaults to the learner's entry of :data:`CONFIGS`.
+
+    Returns
+    -------
+    network : torch.nn.Module
+        The trained network, in evaluation mode.
+    record : dict
+        ``learner``, ``data``, ``parameters``, ``train_seconds``, ``loadavg`` (before and
+        after), ``train`` and ``test`` errors (see :func:`evaluate`), ``state_bound``.
+    """
+    data = training_set(data_name)
+    config = CONFIGS[learner] if config is None else config
+    torch.manual_seed(config.seed)
+    network = build_learner(learner)
+    history = fit(network, data, config)
+    record = {
+        "learner": learner,
+        "data": data_name,
+        "parameters": count_parameters(network),
+        "train_seconds": history["seconds"],
+        "loadavg": history["loadavg"],
+        "final_loss": history["loss"][-1],
+        "train": evaluate(network, data),
+        "test": evaluate_on_test_sets(network),
+        "state_bound": data.state_bound,
+    }
+    return network, record
+
+
+def evaluate_on_test_sets(network: nn.Module) -> dict[str, dict[str, float]]:
+    """:func:`evaluate` on every one of :data:`TEST_SETS`."""
+    return {name: evaluate(network, test_set(name)) for name in TEST_SETS}
+
+
+def train_and_save(name: str, learner: str, data_name: str, data_dir: Path | None = None) -> Path:
+    """Train ``learner`` on ``data_name`` and write it as the feedback operator ``name``.
+
+    Returns
+    -------
+    Path
+        The metadata file written (``NAME.json`` beside ``NAME.pt``).
+    """
+    network, record = train_and_evaluate(learner, data_name)
+    training = CONFIGS[learner]
+    config = {
+        "learner": learner,
+        "data": data_name,
+        "recipe": list(DATA_SETS[data_name]),
+        "epochs": training.epochs,
+        "batch_size": training.batch_size,
+        "learning_rate": training.learning_rate,
+        "normalize": training.normalize,
+        "grid_points": GRID_POINTS,
+        "gamma_range": [2.0, 6.0],
+        "amplitude": 6.0,
+    }
+    metadata = {
+        "train_seconds": record["train_seconds"],
+        "parameters": record["parameters"],
+        "train_rel_l2": record["train"]["rel_l2"],
+        "test_rel_l2": record["test"]["smooth"]["rel_l2"],
+        "test": record["test"],
+        "config": config,
+        "seed": training.seed,
+        "torch_version": torch.__version__,
+        "device": f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)",
+        "loadavg": record["loadavg"],
+        "state_bound": record["state_bound"],
+    }
+    return save_pretrained(
+        name, network, kind="feedback", x=grid(), bound=6.0, metadata=metadata, data_dir=data_dir
+    )
+
+
+def train_feedback_law(data_dir: Path | None = None) -> Path:
+    """The shipped ``feedback_law``: the best pair of the comparison, :data:`SHIPPED`."""
+    return train_and_save("feedback_law", *SHIPPED, data_dir=data_dir)
+
+
+def train_paper_recipe(data_dir: Path | None = None) -> Path:
+    """``feedback_law_paper``: the paper's network on the paper's data (its Figure 4)."""
+    return train_and_save("feedback_law_paper", "paper-net", "paper", data_dir=data_dir)
+
+
+def train_paper_net_closed_loop(data_dir: Path | None = None) -> Path:
+    """``feedback_law_paper_net``: the paper's network on the smooth and closed-loop states."""
+    return train_and_save(
+        "feedback_law_paper_net", "paper-net", "closed-loop, 500 plants", data_dir=data_dir
+    )

@@ -1,0 +1,144 @@
+"""The two learners of the feedback law: structure, exactness in u, training and storage."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from nobackstep_tutorial import OutOfDistributionWarning, load_pretrained
+from nobackstep_tutorial.feedback import quadrature_weights
+from nobackstep_tutorial.feedback_data import make_dataset
+from nobackstep_tutorial.feedback_networks import (
+    KernelMLP,
+    KernelQuadratureFeedback,
+    PaperFeedbackNet,
+    TrainingConfig,
+    count_parameters,
+    fit,
+    interpolation_matrix,
+    predict,
+)
+from nobackstep_tutorial.pretrained import save_pretrained
+from nobackstep_tutorial.train import TRAINERS
+
+METADATA = {
+    "train_seconds": 0.0,
+    "parameters": 0,
+    "train_rel_l2": 0.0,
+    "test_rel_l2": 0.0,
+    "config": {},
+    "seed": 0,
+    "torch_version": torch.__version__,
+    "device": "cpu",
+    "state_bound": 15.0,
+}
+
+
+def test_paper_network_has_the_published_parameter_count() -> None:
+    assert count_parameters(PaperFeedbackNet(n=100)) == 415_507
+    out = PaperFeedbackNet(n=11)(torch.zeros(3, 11), torch.zeros(3, 11))
+    assert out.shape == (3,)
+
+
+def test_kernel_quadrature_is_exactly_linear_in_u_and_zero_at_zero() -> None:
+    torch.manual_seed(0)
+    network = KernelQuadratureFeedback(n=21).double()
+    beta = torch.randn(4, 21, dtype=torch.float64)
+    u1, u2 = torch.randn(4, 21, dtype=torch.float64), torch.randn(4, 21, dtype=torch.float64)
+    with torch.no_grad():
+        combined = network(beta, 2.0 * u1 - 3.0 * u2)
+        separate = 2.0 * network(beta, u1) - 3.0 * network(beta, u2)
+        assert torch.allclose(combined, separate, rtol=1e-12, atol=1e-12)
+        assert torch.all(network(beta, torch.zeros_like(u1)) == 0)
+        # Simpson's rule applied to the network's own kernel
+        kernel = network.kernel(beta)
+        weights = torch.as_tensor(quadrature_weights(np.linspace(0, 1, 21)))
+        assert torch.allclose(network(beta, u1), (kernel.flip(-1) * u1) @ weights)
+
+
+def test_interpolation_matrices_subsample_and_are_exact_for_cubics() -> None:
+    assert np.array_equal(
+        interpolation_matrix(1001, 101) @ np.arange(1001.0), np.arange(0, 1001.0, 10)
+    )
+    fine, coarse = np.linspace(0, 1, 1001), np.linspace(0, 1, 101)
+    cubic = coarse**3 - 2 * coarse
+    assert np.allclose(interpolation_matrix(101, 1001) @ cubic, fine**3 - 2 * fine, atol=1e-12)
+
+
+def test_kernel_quadrature_wraps_a_kernel_net_on_another_grid() -> None:
+    torch.manual_seed(0)
+    network = KernelQuadratureFeedback(
+        n=11, kernel_architecture="kernel-mlp", kernel_kwargs={"n": 21}, kernel_points=21
+    )
+    inner = network.kernel_net
+    assert isinstance(inner, KernelMLP)
+    beta = torch.randn(2, 11)
+    with torch.no_grad():
+        fine_beta = beta @ torch.as_tensor(interpolation_matrix(11, 21), dtype=torch.float32).T
+        assert torch.allclose(network.kernel(beta), inner(fine_beta)[:, ::2], atol=1e-6)
+    with pytest.raises(ValueError, match="unknown kernel architecture"):
+        KernelQuadratureFeedback(n=11, kernel_architecture="nope")
+
+
+@pytest.mark.parametrize("network_class", [PaperFeedbackNet, KernelQuadratureFeedback])
+def test_fit_is_reproducible_and_lowers_the_loss(network_class) -> None:
+    x = np.linspace(0, 1, 21)
+    data = make_dataset("smooth", x, 4, np.random.default_rng(0), states_per_plant=50)
+    runs = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        network = network_class(n=21)
+        history = fit(network, data, TrainingConfig(epochs=3, batch_size=20, learning_rate=1e-3))
+        runs.append((network, history))
+    (a, history), (b, _) = runs
+    for p, q in zip(a.state_dict().values(), b.state_dict().values(), strict=True):
+        assert torch.equal(p, q)
+    assert history["loss"][-1] < history["loss"][0]
+    assert predict(a, *data.pairs()).shape == (len(data),)
+
+
+def test_fit_rejects_an_unknown_normalization() -> None:
+    x = np.linspace(0, 1, 11)
+    data = make_dataset("smooth", x, 2, np.random.default_rng(0), states_per_plant=10)
+    with pytest.raises(ValueError, match="normalize"):
+        fit(KernelQuadratureFeedback(n=11), data, TrainingConfig(epochs=1, normalize="max"))
+
+
+def test_feedback_operator_round_trip_and_state_bound_warning(tmp_path) -> None:
+    torch.manual_seed(0)
+    network = KernelQuadratureFeedback(n=11)
+    save_pretrained(
+        "fb",
+        network,
+        kind="feedback",
+        x=np.linspace(0, 1, 11),
+        bound=6.0,
+        metadata=METADATA,
+        data_dir=tmp_path,
+    )
+    record = json.loads((tmp_path / "fb.json").read_text())
+    assert record["architecture"] == "kernel-quadrature-feedback"
+    operator = load_pretrained("fb", tmp_path)
+    beta, u = np.full((2, 11), 3.0), np.ones((2, 11))
+    with torch.no_grad():
+        expected = (
+            network(
+                torch.as_tensor(beta, dtype=torch.float32), torch.as_tensor(u, dtype=torch.float32)
+            )
+            .double()
+            .numpy()
+        )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.array_equal(operator(beta, u), expected)
+        assert isinstance(operator(beta[0], u[0]), float)
+    with pytest.warns(OutOfDistributionWarning, match="u is"):
+        operator(beta, 20 * u)
+
+
+def test_feedback_law_is_a_registered_trainer() -> None:
+    assert TRAINERS["feedback_law"] == "feedback_training:train_feedback_law"
