@@ -1,6 +1,6 @@
 """Chapter 5's comparison: each learner of ``(beta, u) -> U`` on each training set.
 
-Run ``python benchmarks/bench_feedback.py`` (about 15 minutes on two cores; pass
+Run ``python benchmarks/bench_feedback.py`` (about 20 minutes on two cores; pass
 ``--learner`` and ``--data`` to run one cell of the table, ``--quick`` for a smoke test).
 Each run trains one network with the chapter's fixed budget, evaluates it on the held-out
 smooth states and closed-loop states, and merges its row into
@@ -11,6 +11,7 @@ which Chapter 5 reads.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -18,7 +19,6 @@ from pathlib import Path
 import torch
 from timing import RESULTS, machine
 
-from nobackstep_tutorial.feedback_networks import TrainingConfig
 from nobackstep_tutorial.feedback_training import (
     CONFIGS,
     DATA_SETS,
@@ -63,7 +63,7 @@ def main() -> None:
                 continue
             config = CONFIGS[learner]
             if args.quick:
-                config = TrainingConfig(epochs=1, learning_rate=config.learning_rate)
+                config = dataclasses.replace(config, epochs=1)
             network, row = train_and_evaluate(learner, data, config)
             row["epochs"] = config.epochs
             row["learning_rate"] = config.learning_rate

@@ -12,9 +12,12 @@ from nobackstep_tutorial import (
     feedback_law,
     feedback_lipschitz_constant,
     random_smooth_functions,
+    simulate,
 )
 from nobackstep_tutorial.feedback import (
     adversarial_lipschitz,
+    control_errors,
+    exact_controller,
     feedback_gradients,
     lipschitz_ratios,
     local_lipschitz,
@@ -32,10 +35,13 @@ def test_feedback_law_matches_the_closed_form_for_constant_beta() -> None:
         for b in (1.0, 4.0, -3.0):
             exact = 1.0 - np.exp(b)
             error = abs(feedback_law(np.full(n, b), np.ones(n), x) - exact) / abs(exact)
-            assert error < (1e-6 if n == 101 else 1e-10)
+            assert error < (2e-4 if n == 101 else 2e-6)
+            simpson = feedback_law(np.full(n, b), np.ones(n), x, rule="simpson")
+            assert abs(simpson - exact) / abs(exact) < (1e-6 if n == 101 else 1e-10)
 
 
-def test_feedback_law_is_fourth_order_for_smooth_states() -> None:
+@pytest.mark.parametrize(("rule", "order"), [("trapezoid", 2), ("simpson", 4)])
+def test_feedback_law_converges_at_the_rule_order(rule, order) -> None:
     # beta = b, u = e^{ay}: U = -b e^b integral_0^1 e^{(a-b)y} dy
     a, b = 2.0, 3.0
     exact = -b * np.exp(b) * (np.exp(a - b) - 1) / (a - b)
@@ -43,16 +49,19 @@ def test_feedback_law_is_fourth_order_for_smooth_states() -> None:
     errors = []
     for n in sizes:
         x = np.linspace(0, 1, n)
-        errors.append(abs(feedback_law(np.full(n, b), np.exp(a * x), x) - exact))
+        errors.append(abs(feedback_law(np.full(n, b), np.exp(a * x), x, rule=rule) - exact))
     slopes = np.diff(np.log(errors)) / np.diff(np.log(np.array(sizes) - 1))
-    assert np.all(np.abs(slopes + 4) < 0.2)
+    assert np.all(np.abs(slopes + order) < 0.2)
 
 
-def test_simpson_weights_need_an_odd_grid() -> None:
-    weights = quadrature_weights(np.linspace(0, 1, 5))
+def test_quadrature_rules() -> None:
+    assert np.allclose(quadrature_weights(np.linspace(0, 1, 5)), [0.125, 0.25, 0.25, 0.25, 0.125])
+    weights = quadrature_weights(np.linspace(0, 1, 5), "simpson")
     assert np.allclose(weights, np.array([1, 4, 2, 4, 1]) / 12)
     with pytest.raises(ValueError, match="odd number"):
-        quadrature_weights(np.linspace(0, 1, 10))
+        quadrature_weights(np.linspace(0, 1, 10), "simpson")
+    with pytest.raises(ValueError, match="unknown rule"):
+        quadrature_weights(np.linspace(0, 1, 5), "gauss")
 
 
 @settings(max_examples=25, deadline=None)
@@ -192,3 +201,12 @@ def test_relative_l2() -> None:
     assert relative_l2([0.0, 0.0], [3.0, 4.0]) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="shapes"):
         relative_l2([1.0], [1.0, 2.0])
+
+
+def test_control_errors_recover_an_offset_of_the_law() -> None:
+    beta = chebyshev_beta(X, 3.0)
+    exact = exact_controller(beta, X)
+    run = simulate(beta, X, np.sin(np.pi * X), 1.5, controller=lambda t, u: exact(t, u) + 0.1)
+    assert np.allclose(control_errors(run, beta), 0.1, atol=1e-9)
+    plain = simulate(beta, X, np.sin(np.pi * X), 1.5, controller=exact)
+    assert np.max(np.abs(control_errors(plain, beta))) < 1e-9

@@ -54,7 +54,7 @@ def test_kernel_quadrature_is_exactly_linear_in_u_and_zero_at_zero() -> None:
         separate = 2.0 * network(beta, u1) - 3.0 * network(beta, u2)
         assert torch.allclose(combined, separate, rtol=1e-12, atol=1e-12)
         assert torch.all(network(beta, torch.zeros_like(u1)) == 0)
-        # Simpson's rule applied to the network's own kernel
+        # the trapezoid rule applied to the network's own kernel
         kernel = network.kernel(beta)
         weights = torch.as_tensor(quadrature_weights(np.linspace(0, 1, 21)))
         assert torch.allclose(network(beta, u1), (kernel.flip(-1) * u1) @ weights)
@@ -101,11 +101,24 @@ def test_fit_is_reproducible_and_lowers_the_loss(network_class) -> None:
     assert predict(a, *data.pairs()).shape == (len(data),)
 
 
-def test_fit_rejects_an_unknown_normalization() -> None:
+def test_fit_rejects_unknown_options() -> None:
     x = np.linspace(0, 1, 11)
     data = make_dataset("smooth", x, 2, np.random.default_rng(0), states_per_plant=10)
     with pytest.raises(ValueError, match="normalize"):
         fit(KernelQuadratureFeedback(n=11), data, TrainingConfig(epochs=1, normalize="max"))
+    with pytest.raises(ValueError, match="supervision"):
+        fit(KernelQuadratureFeedback(n=11), data, TrainingConfig(epochs=1, supervision="u"))
+    with pytest.raises(ValueError, match="kernel"):
+        fit(PaperFeedbackNet(n=11), data, TrainingConfig(epochs=1, supervision="kernel"))
+
+
+def test_kernel_supervision_fits_the_kernels() -> None:
+    x = np.linspace(0, 1, 21)
+    data = make_dataset("smooth", x, 8, np.random.default_rng(0), states_per_plant=50)
+    torch.manual_seed(0)
+    network = KernelQuadratureFeedback(n=21)
+    history = fit(network, data, TrainingConfig(epochs=5, batch_size=20, supervision="kernel"))
+    assert history["loss"][-1] < 0.1 * history["loss"][0]
 
 
 def test_feedback_operator_round_trip_and_state_bound_warning(tmp_path) -> None:

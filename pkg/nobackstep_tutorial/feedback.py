@@ -2,7 +2,7 @@
 
 Chapter 5 learns this map in one piece. This module holds what the learning is measured
 against: the exact discrete law (the kernel by the fourth-order solver, the integral by
-Simpson's rule), and two
+the trapezoid rule, as the simulator's exact feedback), and two
 numerical checks of Lemma 4, which bounds how fast ``U`` can change with ``(beta, u)``:
 ratios over random pairs, and the local Lipschitz constant of the discrete law, which a
 cheap hill climb pushes towards its worst case inside the box
@@ -12,36 +12,44 @@ cheap hill climb pushes towards its worst case inside the box
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .grids import FloatArray, check_grid, check_values
+from .grids import FloatArray, check_grid, check_values, trapezoid_weights
 from .kernels import KernelMethod, solve_kernel
 
+QuadratureRule = Literal["trapezoid", "simpson"]
 
-def quadrature_weights(x: ArrayLike) -> FloatArray:
-    """Simpson weights ``q`` with ``U = sum_j q_j k_{n-1-j} u_j`` for ``(k * u)(1)``.
 
-    Composite Simpson's rule, fourth order for smooth integrands, needs an even number of
-    intervals: ``n`` must be odd (the chapter's grid has ``n = 101``). The weights are
-    ``h/3 * (1, 4, 2, 4, ..., 2, 4, 1)``, all positive.
+def quadrature_weights(x: ArrayLike, rule: QuadratureRule = "trapezoid") -> FloatArray:
+    """Weights ``q`` with ``U = sum_j q_j k_{n-1-j} u_j`` for ``(k * u)(1)``.
 
     Parameters
     ----------
     x : array_like, shape (n,)
-        Uniform grid on [0, 1] with an odd number of points.
+        Uniform grid on [0, 1].
+    rule : {"trapezoid", "simpson"}
+        ``"trapezoid"`` (second order; the rule of :func:`nobackstep_tutorial.simulate`'s
+        exact feedback, and the one the closed loop needs, see Chapter 5) or ``"simpson"``
+        (fourth order, ``h/3 * (1, 4, 2, ..., 4, 1)``; needs an odd number of points).
 
     Returns
     -------
     ndarray, shape (n,)
+        Positive weights.
 
     Raises
     ------
     ValueError
-        For a bad grid or an even number of points.
+        For a bad grid, an unknown rule, or Simpson's rule on an even number of points.
     """
     grid, h = check_grid(x)
+    if rule == "trapezoid":
+        return trapezoid_weights(grid.size, h)
+    if rule != "simpson":
+        raise ValueError(f"unknown rule {rule!r}; choose 'trapezoid' or 'simpson'")
     if grid.size % 2 == 0:
         raise ValueError(
             f"Simpson's rule needs an odd number of grid points (an even number of "
@@ -54,13 +62,18 @@ def quadrature_weights(x: ArrayLike) -> FloatArray:
 
 
 def feedback_law(
-    beta: ArrayLike, u: ArrayLike, x: ArrayLike, method: KernelMethod = "richardson"
+    beta: ArrayLike,
+    u: ArrayLike,
+    x: ArrayLike,
+    method: KernelMethod = "richardson",
+    rule: QuadratureRule = "trapezoid",
 ) -> FloatArray | float:
     """The exact backstepping feedback ``U(beta, u) = integral_0^1 k(1 - y) u(y) dy``.
 
-    The kernel comes from the fourth-order solver and the integral from Simpson's rule
-    (:func:`quadrature_weights`), so for smooth states the discrete law is fourth-order
-    accurate: labels far more accurate than any network trained on them.
+    The kernel comes from the fourth-order solver (accurate to about ``1e-7`` at
+    ``n = 101`` on the paper's family) and the integral from the trapezoid rule by default:
+    that is the discrete law the simulator's exact feedback applies, and the one the book
+    learns. ``rule="simpson"`` gives a fourth-order approximation of the continuous law.
 
     Parameters
     ----------
@@ -72,6 +85,8 @@ def feedback_law(
         Uniform grid on [0, 1].
     method : str
         Kernel solver, see :func:`nobackstep_tutorial.solve_kernel`.
+    rule : {"trapezoid", "simpson"}
+        Quadrature rule, see :func:`quadrature_weights`.
 
     Returns
     -------
@@ -86,7 +101,7 @@ def feedback_law(
     grid, _ = check_grid(x)
     kernel = solve_kernel(beta, grid, method)
     state = check_values(u, grid, "u")
-    result = (kernel[..., ::-1] * state) @ quadrature_weights(grid)
+    result = (kernel[..., ::-1] * state) @ quadrature_weights(grid, rule)
     return float(result) if np.ndim(result) == 0 else result
 
 
@@ -276,18 +291,42 @@ def adversarial_lipschitz(
     )
 
 
-def exact_controller(beta: ArrayLike, x: ArrayLike):
+def exact_controller(beta: ArrayLike, x: ArrayLike, rule: QuadratureRule = "trapezoid"):
     """The exact law :func:`feedback_law` for one plant as a ``controller(t, u) -> float``.
 
-    The kernel is solved once; each call is one dot product with the Simpson weights.
+    The kernel is solved once; each call is one dot product with the quadrature weights.
     """
     grid, _ = check_grid(x)
     b = check_values(beta, grid, "beta")
     if b.ndim != 1:
         raise ValueError(f"beta must be one-dimensional, got shape {b.shape}")
-    gain = quadrature_weights(grid) * solve_kernel(b, grid, "richardson")[::-1]
+    gain = quadrature_weights(grid, rule) * solve_kernel(b, grid, "richardson")[::-1]
 
     def control(t: float, u: FloatArray) -> float:
         return float(gain @ u)
 
     return control
+
+
+def control_errors(trajectory, beta: ArrayLike) -> FloatArray:
+    """Errors ``U_applied - U(beta, u)`` of a closed-loop run, step by step.
+
+    At each step the controller of :func:`nobackstep_tutorial.simulate` sees the new
+    interior state with the previous boundary value in its last entry; the exact law is
+    evaluated on that same state, so the difference is the error the learned law made.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        A closed-loop run of :func:`nobackstep_tutorial.simulate`.
+    beta : array_like, shape (n,)
+        Its plant.
+
+    Returns
+    -------
+    ndarray, shape (nt - 1,)
+        ``Utilde(t_i)`` for ``i = 1, ..., nt - 1``.
+    """
+    seen = trajectory.u[1:].copy()
+    seen[:, -1] = trajectory.u[:-1, -1]
+    return trajectory.U[1:] - feedback_law(np.broadcast_to(beta, seen.shape), seen, trajectory.x)

@@ -8,7 +8,8 @@
     the network is one nonlinear function of ``(beta, u)``.
 ``KernelQuadratureFeedback`` (architecture ``"kernel-quadrature-feedback"``)
     The composition of operators the paper proposes: a kernel network ``beta -> k_hat``
-    followed by the fixed Simpson rule for ``(k_hat * u)(1)``. It is exactly linear in ``u``.
+    followed by the fixed trapezoid rule for ``(k_hat * u)(1)``. It is exactly linear in
+    ``u``.
 
 Both take float tensors ``beta`` and ``u`` of shape ``(batch, n)`` and return ``(batch,)``,
 the calling convention of a ``"feedback"`` :class:`~nobackstep_tutorial.LearnedOperator`.
@@ -184,8 +185,8 @@ class KernelQuadratureFeedback(nn.Module):
     Any registered kernel network (``beta -> k_hat`` on its own grid of ``kernel_points``)
     is wrapped: ``beta`` is interpolated from this operator's grid of ``n`` points to the
     kernel net's grid, ``k_hat`` back (fixed cubic-spline matrices, a subsampling when the
-    grids nest), and the Simpson weights ``q`` of :func:`feedback.quadrature_weights` are a
-    fixed buffer. The control is linear
+    grids nest), and the trapezoid weights ``q`` of :func:`feedback.quadrature_weights` are
+    a fixed buffer. The control is linear
     in ``u`` for every ``beta``: its error is ``((k - k_hat) * u)(1)``, zero for ``u = 0``.
 
     Parameters
@@ -239,13 +240,18 @@ class KernelQuadratureFeedback(nn.Module):
 
 @dataclass
 class TrainingConfig:
-    """How a feedback learner is trained (the same for both learners in the comparison).
+    """How a feedback learner is trained (the same budget for every learner compared).
 
-    The loss is the mean square of ``(U_hat - U) / s``. With ``normalize="pair"``,
-    ``s = ||k|| ||u||`` (L2 norms), the Cauchy-Schwarz bound of ``|U|``: every plant and every
-    state magnitude counts alike. With ``normalize="plant"``, ``s = ||k||``: plants count
-    alike and errors are absolute in ``u``. With ``normalize="none"``, ``s = 1``: the
+    With ``supervision="control"`` the loss is the mean square of ``(U_hat - U) / s`` over a
+    batch of pairs. With ``normalize="plant"`` (the default), ``s = ||k||``: plants count
+    alike and errors are absolute in ``u``. With ``normalize="pair"``,
+    ``s = ||k|| ||u||`` (L2 norms), the Cauchy-Schwarz bound of ``|U|``: every state
+    magnitude counts alike too. With ``normalize="none"``, ``s`` is one constant: the
     published code's mean-squared error, which sees mostly the largest controls.
+
+    With ``supervision="kernel"`` (for :class:`KernelQuadratureFeedback` only) the loss is
+    the mean of ``||k_hat - k||^2 / ||k||^2`` over the plants of the same batches: the
+    kernel network learns from the kernels the controls were computed from.
     """
 
     epochs: int = 30
@@ -255,6 +261,7 @@ class TrainingConfig:
     seed: int = 0
     threads: int = 1
     normalize: str = "plant"
+    supervision: str = "control"
     extra: dict = field(default_factory=dict)
 
 
@@ -277,6 +284,10 @@ def fit(network: nn.Module, data: FeedbackDataset, config: TrainingConfig) -> di
         ``seconds`` (wall clock), ``loss`` (mean loss per epoch), ``loadavg`` (the
         one-minute load average before and after, since the CPU may be shared).
     """
+    if config.supervision not in ("control", "kernel"):
+        raise ValueError(f"supervision must be 'control' or 'kernel', got {config.supervision!r}")
+    if config.supervision == "kernel" and not hasattr(network, "kernel"):
+        raise ValueError("kernel supervision needs a network with a kernel(beta) method")
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     previous_threads = torch.get_num_threads()
@@ -302,6 +313,8 @@ def fit(network: nn.Module, data: FeedbackDataset, config: TrainingConfig) -> di
     u = torch.as_tensor(data.u, dtype=torch.float32)
     target = torch.as_tensor(data.U, dtype=torch.float32)
     weight = torch.as_tensor(1.0 / scale, dtype=torch.float32)
+    kernels = torch.as_tensor(data.kernel, dtype=torch.float32)
+    kernel_weight = 1.0 / torch.sum(kernels**2, dim=-1)
     steps_per_epoch = math.ceil(len(data) / config.batch_size)
     optimizer = torch.optim.Adam(
         network.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
@@ -321,8 +334,13 @@ def fit(network: nn.Module, data: FeedbackDataset, config: TrainingConfig) -> di
         total = 0.0
         for batch in order.split(config.batch_size):
             optimizer.zero_grad()
-            prediction = network(beta[plant[batch]], u[batch])
-            loss = torch.mean(((prediction - target[batch]) * weight[batch]) ** 2)
+            if config.supervision == "kernel":
+                plants = plant[batch]
+                squared = torch.sum((network.kernel(beta[plants]) - kernels[plants]) ** 2, dim=-1)
+                loss = torch.mean(squared * kernel_weight[plants])
+            else:
+                prediction = network(beta[plant[batch]], u[batch])
+                loss = torch.mean(((prediction - target[batch]) * weight[batch]) ** 2)
             loss.backward()
             optimizer.step()
             schedule.step()

@@ -43,14 +43,19 @@ TEST_SETS: dict[str, tuple[str, int]] = {
     "trajectories": ("trajectories", 3),
     "white noise": ("paper", 4),
 }
-LEARNERS: tuple[str, ...] = ("paper-net", "kernel-quadrature")
-# The same budget for both learners (epochs, batch, optimizer, schedule, loss); each at the
-# better of the peak learning rates 1e-3 and 3e-3 in a 10-epoch trial.
+# the paper's network; the composition trained on the controls; the composition trained on
+# the kernels of the same plants
+LEARNERS: tuple[str, ...] = ("paper-net", "composition-U", "composition-k")
+# The same budget for every learner (20 epochs of batches of 100: 10,000 Adam steps with a
+# one-cycle schedule); each at the better of the peak learning rates 1e-3 and 3e-3.
 CONFIGS: dict[str, TrainingConfig] = {
-    "paper-net": TrainingConfig(epochs=20, batch_size=100, learning_rate=1e-3, seed=0),
-    "kernel-quadrature": TrainingConfig(epochs=20, batch_size=100, learning_rate=3e-3, seed=0),
+    "paper-net": TrainingConfig(epochs=20, batch_size=100, learning_rate=1e-3),
+    "composition-U": TrainingConfig(epochs=20, batch_size=100, learning_rate=3e-3),
+    "composition-k": TrainingConfig(
+        epochs=20, batch_size=100, learning_rate=3e-3, supervision="kernel"
+    ),
 }
-SHIPPED = ("kernel-quadrature", "closed-loop, 500 plants")
+SHIPPED = ("composition-k", "closed-loop, 500 plants")
 
 
 def grid() -> np.ndarray:
@@ -76,10 +81,10 @@ def test_set(name: str) -> FeedbackDataset:
 
 
 def build_learner(name: str, n: int = GRID_POINTS) -> nn.Module:
-    """A fresh network: ``"paper-net"`` or ``"kernel-quadrature"``."""
+    """A fresh network for one of :data:`LEARNERS`."""
     if name == "paper-net":
         return PaperFeedbackNet(n=n)
-    if name == "kernel-quadrature":
+    if name in ("composition-U", "composition-k"):
         return KernelQuadratureFeedback(n=n)
     raise ValueError(f"unknown learner {name!r}; choose one of {', '.join(LEARNERS)}")
 
@@ -150,6 +155,7 @@ def train_and_save(name: str, learner: str, data_name: str, data_dir: Path | Non
         "batch_size": training.batch_size,
         "learning_rate": training.learning_rate,
         "normalize": training.normalize,
+        "supervision": training.supervision,
         "grid_points": GRID_POINTS,
         "gamma_range": [2.0, 6.0],
         "amplitude": 6.0,
