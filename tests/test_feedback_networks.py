@@ -155,3 +155,29 @@ def test_feedback_operator_round_trip_and_state_bound_warning(tmp_path) -> None:
 
 def test_feedback_law_is_a_registered_trainer() -> None:
     assert TRAINERS["feedback_law"] == "feedback_training:train_feedback_law"
+
+
+def test_experiment_registry() -> None:
+    from nobackstep_tutorial.feedback_training import (
+        CONFIGS,
+        DATA_SETS,
+        LEARNERS,
+        SHIPPED,
+        build_learner,
+        test_set,
+        training_set,
+    )
+
+    assert all(plants * states == 50_000 for _, plants, states in DATA_SETS.values())
+    assert set(CONFIGS) == set(LEARNERS) and SHIPPED[0] in LEARNERS and SHIPPED[1] in DATA_SETS
+    assert {CONFIGS[name].epochs for name in LEARNERS} == {20}
+    assert isinstance(build_learner("paper-net"), PaperFeedbackNet)
+    for name, message in (
+        (build_learner, "learner"),
+        (training_set, "data set"),
+        (test_set, "test"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            name("nope")
+    smooth = test_set("smooth")
+    assert len(smooth) == 4000 and smooth.beta.shape == (20, 101)

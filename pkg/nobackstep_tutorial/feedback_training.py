@@ -133,8 +133,21 @@ def train_and_evaluate(
 
 
 def evaluate_on_test_sets(network: nn.Module) -> dict[str, dict[str, float]]:
-    """:func:`evaluate` on every one of :data:`TEST_SETS`."""
-    return {name: evaluate(network, test_set(name)) for name in TEST_SETS}
+    """:func:`evaluate` on every one of :data:`TEST_SETS`, plus the kernel error.
+
+    For a network with a ``kernel(beta)`` method (the composition) the entry ``"kernel"``
+    holds the mean and largest relative L2 error of ``k_hat`` over the smooth test set's
+    plants.
+    """
+    results = {name: evaluate(network, test_set(name)) for name in TEST_SETS}
+    if hasattr(network, "kernel"):
+        data = test_set("smooth")
+        with torch.no_grad():
+            beta = torch.as_tensor(data.beta, dtype=torch.float32)
+            kernel = network.kernel(beta).double().numpy()
+        errors = np.linalg.norm(kernel - data.kernel, axis=1) / np.linalg.norm(data.kernel, axis=1)
+        results["kernel"] = {"mean_rel_l2": float(errors.mean()), "max_rel_l2": float(errors.max())}
+    return results
 
 
 def train_and_save(name: str, learner: str, data_name: str, data_dir: Path | None = None) -> Path:
