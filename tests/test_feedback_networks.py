@@ -181,3 +181,27 @@ def test_experiment_registry() -> None:
             name("nope")
     smooth = test_set("smooth")
     assert len(smooth) == 4000 and smooth.beta.shape == (20, 101)
+
+
+def test_compose_with_a_trained_kernel_operator() -> None:
+    from nobackstep_tutorial import LearnedOperator
+    from nobackstep_tutorial.feedback_training import compose_with
+
+    torch.manual_seed(0)
+    inner = KernelMLP(n=21)
+    kernel_op = LearnedOperator(
+        name="k", kind="kernel", network=inner, x=np.linspace(0, 1, 21), bound=6.0
+    )
+    network = compose_with(kernel_op, n=11)
+    beta = np.random.default_rng(0).uniform(-6, 6, (3, 11))
+    fine = interpolation_matrix(11, 21) @ beta.T
+    with torch.no_grad():
+        expected = inner(torch.as_tensor(fine.T, dtype=torch.float32))[:, ::2]
+        got = network.kernel(torch.as_tensor(beta, dtype=torch.float32))
+    assert torch.allclose(got, expected, atol=1e-5)
+    with pytest.raises(ValueError, match="kernel operator"):
+        compose_with(
+            LearnedOperator(
+                name="f", kind="feedback", network=inner, x=np.linspace(0, 1, 21), bound=6.0
+            )
+        )

@@ -8,8 +8,10 @@
     the network is one nonlinear function of ``(beta, u)``.
 ``KernelQuadratureFeedback`` (architecture ``"kernel-quadrature-feedback"``)
     The composition of operators the paper proposes: a kernel network ``beta -> k_hat``
-    followed by the fixed trapezoid rule for ``(k_hat * u)(1)``. It is exactly linear in
-    ``u``.
+    (by default :class:`KernelMLP`, architecture ``"kernel-mlp"``; any registered kernel
+    network on any grid can be wrapped) followed by the fixed trapezoid rule for
+    ``(k_hat * u)(1)``. It is exactly linear in ``u``. :func:`fit` trains it on the controls
+    or on the kernels.
 
 Both take float tensors ``beta`` and ``u`` of shape ``(batch, n)`` and return ``(batch,)``,
 the calling convention of a ``"feedback"`` :class:`~nobackstep_tutorial.LearnedOperator`.

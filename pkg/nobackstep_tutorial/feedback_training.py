@@ -1,4 +1,4 @@
-"""Chapter 5's experiments: named data sets, the two learners, and the shipped feedback law.
+"""Chapter 5's experiments: named data sets, the learners, and the shipped feedback laws.
 
 Every data set here is drawn from a fixed seed, on the grid of ``GRID_POINTS = 101`` points
 of the published code, so the comparison of :func:`train_and_evaluate` and the shipped
@@ -26,7 +26,7 @@ from .feedback_networks import (
     fit,
     predict,
 )
-from .pretrained import save_pretrained
+from .pretrained import LearnedOperator, save_pretrained
 
 GRID_POINTS = 101
 TRAIN_SEED = 1
@@ -206,3 +206,37 @@ def train_paper_net_closed_loop(data_dir: Path | None = None) -> Path:
     return train_and_save(
         "feedback_law_paper_net", "paper-net", "closed-loop, 500 plants", data_dir=data_dir
     )
+
+
+def compose_with(kernel_operator: LearnedOperator, n: int = GRID_POINTS) -> nn.Module:
+    """The composition with an already trained kernel operator, e.g. ``beta_to_k``.
+
+    Parameters
+    ----------
+    kernel_operator : LearnedOperator
+        A ``"kernel"`` operator (``op(beta) -> k_hat`` on its own grid ``op.x``).
+    n : int
+        The feedback law's grid; ``beta`` is interpolated to the kernel operator's grid and
+        ``k_hat`` back (see :class:`KernelQuadratureFeedback`).
+
+    Returns
+    -------
+    KernelQuadratureFeedback
+        Wrapping a copy of the operator's network, in evaluation mode.
+
+    Raises
+    ------
+    ValueError
+        If the operator is not a kernel operator.
+    """
+    if kernel_operator.kind != "kernel":
+        raise ValueError(f"a kernel operator is needed, got kind {kernel_operator.kind!r}")
+    inner = kernel_operator.network
+    network = KernelQuadratureFeedback(
+        n=n,
+        kernel_architecture=inner.architecture,
+        kernel_kwargs=inner.init_kwargs,
+        kernel_points=kernel_operator.x.size,
+    )
+    network.kernel_net.load_state_dict(inner.state_dict())
+    return network.to(next(inner.parameters()).dtype).eval()
