@@ -84,16 +84,32 @@ class FeedbackDataset:
         return self.beta[self.plant], self.u
 
 
-def white_noise_states(x: ArrayLike, rng: np.random.Generator, n_large=400, n_small=100):
-    """The published code's states: i.i.d. ``U(-10, 15)`` and ``U(-1, 1)`` grid values."""
+def white_noise_states(
+    x: ArrayLike, rng: np.random.Generator, n_large: int = 400, n_small: int = 100
+) -> FloatArray:
+    """The published code's states: i.i.d. ``U(-10, 15)`` and ``U(-1, 1)`` grid values.
+
+    Returns
+    -------
+    ndarray, shape (n_large + n_small, n)
+    """
     grid, _ = check_grid(x)
     return np.concatenate(
         [rng.uniform(-10, 15, (n_large, grid.size)), rng.uniform(-1, 1, (n_small, grid.size))]
     )
 
 
-def smooth_states(x: ArrayLike, rng: np.random.Generator, n_large=400, n_small=100):
-    """Random polynomials with sup norms ``U(0, 15)`` (``n_large``) and ``U(0, 1)``."""
+def smooth_states(
+    x: ArrayLike, rng: np.random.Generator, n_large: int = 400, n_small: int = 100
+) -> FloatArray:
+    """Random polynomials with sup norms ``U(0, 15)`` (``n_large``) and ``U(0, 1)``.
+
+    Degree 9, coefficients decaying like ``1 / (1 + j)`` (:data:`SMOOTH`).
+
+    Returns
+    -------
+    ndarray, shape (n_large + n_small, n)
+    """
     norms = np.concatenate([rng.uniform(0, STATE_BOUND, n_large), rng.uniform(0, 1, n_small)])
     return random_smooth_functions(x, n_large + n_small, norms, rng, **SMOOTH)
 
@@ -115,6 +131,21 @@ def closed_loop_states(
     the exact law plus ``a d(t)``, with ``d`` a random polynomial in time of sup norm one and
     ``a ~ U(0, dither)``. Snapshots are taken at random grid times in ``[0, t_end]`` and the
     trajectory is scaled so that its largest snapshot has sup norm ``U(0, 15)``.
+
+    Parameters
+    ----------
+    beta, kernel : array_like, shape (n,)
+        The plant and its exact kernel.
+    x : array_like, shape (n,)
+        Uniform grid.
+    rng : numpy.random.Generator
+        Seeded source of randomness.
+    n_trajectories, n_snapshots : int
+        Trajectories, and snapshots drawn from each.
+    t_end : float
+        Length of each trajectory.
+    dither : float
+        Largest dither amplitude, relative to the initial state's sup norm.
 
     Returns
     -------
