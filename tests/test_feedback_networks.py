@@ -162,14 +162,15 @@ def test_experiment_registry() -> None:
         CONFIGS,
         DATA_SETS,
         LEARNERS,
-        SHIPPED,
+        MOST_ROBUST,
         build_learner,
         test_set,
         training_set,
     )
 
     assert all(plants * states == 50_000 for _, plants, states in DATA_SETS.values())
-    assert set(CONFIGS) == set(LEARNERS) and SHIPPED[0] in LEARNERS and SHIPPED[1] in DATA_SETS
+    assert set(CONFIGS) == set(LEARNERS) and MOST_ROBUST[0] in LEARNERS
+    assert MOST_ROBUST[1] in DATA_SETS
     assert {CONFIGS[name].epochs for name in LEARNERS} == {20}
     assert isinstance(build_learner("paper-net"), PaperFeedbackNet)
     for name, message in (
@@ -205,3 +206,35 @@ def test_compose_with_a_trained_kernel_operator() -> None:
                 name="f", kind="feedback", network=inner, x=np.linspace(0, 1, 21), bound=6.0
             )
         )
+
+
+def test_shipped_feedback_law_composes_the_kernel_operator(tmp_path) -> None:
+    import shutil
+
+    from nobackstep_tutorial.feedback_training import compose_with, train_feedback_law
+    from nobackstep_tutorial.pretrained import default_data_dir
+
+    with pytest.raises(ValueError, match="beta_to_k"):
+        train_feedback_law(tmp_path)
+    for suffix in (".json", ".pt"):
+        shutil.copy(default_data_dir() / f"beta_to_k{suffix}", tmp_path)
+    train_feedback_law(tmp_path)
+    law = load_pretrained("feedback_law", tmp_path)
+    kernel_op = load_pretrained("beta_to_k", tmp_path)
+    assert law.metadata["state_bound"] is None and law.bound == kernel_op.bound
+    x = np.linspace(0, 1, 101)
+    beta = np.stack([6 * np.cos(g * np.arccos(x)) for g in (2.5, 5.0)])
+    u = np.stack([np.sin(np.pi * x), 30 * x])  # far above any training state: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        controls = law(beta, u)
+    with torch.no_grad():
+        expected = compose_with(kernel_op)(
+            torch.as_tensor(beta, dtype=torch.float32), torch.as_tensor(u, dtype=torch.float32)
+        )
+    assert np.allclose(controls, expected.double().numpy(), rtol=1e-6, atol=1e-6)
+    # the composed kernel is the kernel operator's, read at every tenth point
+    fine = np.stack([6 * np.cos(g * np.arccos(kernel_op.x)) for g in (2.5, 5.0)])
+    with torch.no_grad():
+        kernel = law.network.kernel(torch.as_tensor(beta, dtype=torch.float32)).double().numpy()
+    assert np.allclose(kernel, kernel_op(fine)[:, ::10], rtol=1e-5, atol=1e-5)

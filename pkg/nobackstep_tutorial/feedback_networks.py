@@ -222,11 +222,13 @@ class KernelQuadratureFeedback(nn.Module):
         self.kernel_net = ARCHITECTURES[kernel_architecture](**kwargs)
         grid, _ = check_grid(np.linspace(0.0, 1.0, n))
         as_tensor = partial(torch.as_tensor, dtype=torch.float32)
-        self.register_buffer("weights", as_tensor(quadrature_weights(grid)))
+        # fixed by n and kernel_points: rebuilt on construction, not stored with the weights
+        self.register_buffer("weights", as_tensor(quadrature_weights(grid)), persistent=False)
         self.resample = points != n
         if self.resample:
-            self.register_buffer("to_kernel_grid", as_tensor(interpolation_matrix(n, points)))
-            self.register_buffer("from_kernel_grid", as_tensor(interpolation_matrix(points, n)))
+            to_fine, to_coarse = interpolation_matrix(n, points), interpolation_matrix(points, n)
+            self.register_buffer("to_kernel_grid", as_tensor(to_fine), persistent=False)
+            self.register_buffer("from_kernel_grid", as_tensor(to_coarse), persistent=False)
 
     def kernel(self, beta: torch.Tensor) -> torch.Tensor:
         """``k_hat`` on this operator's grid, (batch, n)."""

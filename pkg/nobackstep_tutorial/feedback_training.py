@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ from .feedback_networks import (
     fit,
     predict,
 )
-from .pretrained import LearnedOperator, save_pretrained
+from .pretrained import LearnedOperator, load_pretrained, save_pretrained
 
 GRID_POINTS = 101
 TRAIN_SEED = 1
@@ -55,7 +56,10 @@ CONFIGS: dict[str, TrainingConfig] = {
         epochs=20, batch_size=100, learning_rate=3e-3, supervision="kernel"
     ),
 }
-SHIPPED = ("composition-k", "closed-loop, 500 plants")
+# the most robust (learner, data set) of the comparison: smallest worst error over the tests
+MOST_ROBUST = ("composition-k", "closed-loop, 500 plants")
+# the shipped feedback law composes this kernel operator (Chapter 3) with the quadrature
+KERNEL_OPERATOR = "beta_to_k"
 
 
 def grid() -> np.ndarray:
@@ -192,8 +196,58 @@ def train_and_save(name: str, learner: str, data_name: str, data_dir: Path | Non
 
 
 def train_feedback_law(data_dir: Path | None = None) -> Path:
-    """The shipped ``feedback_law``: the best pair of the comparison, :data:`SHIPPED`."""
-    return train_and_save("feedback_law", *SHIPPED, data_dir=data_dir)
+    """The shipped ``feedback_law``: Chapter 3's kernel operator followed by the quadrature.
+
+    Nothing is trained here: the kernel network of ``beta_to_k`` (read from ``data_dir``)
+    is wrapped by :func:`compose_with`, evaluated on the test sets and saved. The law is
+    linear in ``u``, so no state bound is recorded (states of any size are in range); the
+    plant bound is the kernel operator's.
+
+    Raises
+    ------
+    ValueError
+        If ``beta_to_k`` is missing (train it first with
+        ``python -m nobackstep_tutorial.train beta_to_k``).
+    """
+    kernel_operator = load_pretrained(KERNEL_OPERATOR, data_dir)
+    start = time.perf_counter()
+    network = compose_with(kernel_operator)
+    tests = evaluate_on_test_sets(network)
+    seconds = time.perf_counter() - start
+    source = kernel_operator.metadata
+    metadata = {
+        "train_seconds": source["train_seconds"],
+        "compose_seconds": seconds,
+        "parameters": count_parameters(network),
+        "train_rel_l2": None,
+        "test_rel_l2": tests["smooth"]["rel_l2"],
+        "test": tests,
+        "config": {
+            "learner": "composition with a kernel operator",
+            "kernel_operator": KERNEL_OPERATOR,
+            "kernel_operator_sha256": source["weights_sha256"],
+            "kernel_operator_test_rel_l2": source["test_rel_l2"],
+            "kernel_grid_points": int(kernel_operator.x.size),
+            "grid_points": GRID_POINTS,
+            "quadrature": "trapezoid",
+            "interpolation": "cubic spline to the kernel grid, subsampling back",
+        },
+        "seed": source["seed"],
+        "torch_version": torch.__version__,
+        "device": f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)",
+        "loadavg": [os.getloadavg()[0]],
+        "state_bound": None,
+        "state_bound_note": "linear in u: no state is out of range",
+    }
+    return save_pretrained(
+        "feedback_law",
+        network,
+        kind="feedback",
+        x=grid(),
+        bound=kernel_operator.bound,
+        metadata=metadata,
+        data_dir=data_dir,
+    )
 
 
 def train_paper_recipe(data_dir: Path | None = None) -> Path:
