@@ -87,7 +87,9 @@ def reevaluate(learner: str, data: str) -> None:
     rows = json.loads(path.read_text())["rows"]
     row = next(r for r in rows if (r["learner"], r["data"]) == (learner, data))
     network = build_learner(learner)
-    network.load_state_dict(torch.load(network_path(learner, data), weights_only=True))
+    state = torch.load(network_path(learner, data), weights_only=True)
+    known = network.state_dict().keys()  # fixed buffers kept by older versions are dropped
+    network.load_state_dict({k: v for k, v in state.items() if k in known})
     network.eval()
     row["test"] = evaluate_on_test_sets(network)
     merge_row(row, quick=False)
