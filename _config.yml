@@ -79,6 +79,7 @@ sphinx:
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
     numfig: true
+    autodoc_inherit_docstrings: false
     math_numfig: true
     numfig_secnum_depth: 1
     math_eqref_format: "({number})"

@@ -7,6 +7,7 @@ parts:
     chapters:
       - file: book/01_kernel
       - file: book/02_lipschitz
+      - file: book/05_feedback
       - file: book/06_pide
   - caption: Reference
     chapters:

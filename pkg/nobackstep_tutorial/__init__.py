@@ -9,6 +9,7 @@ from .bounds import (
     decay_rate,
     epsilon_star,
     feedback_epsilon_star,
+    feedback_lipschitz_constant,
     kernel_sup_bound,
     lipschitz_constant,
     lipschitz_constant_proof,
@@ -16,6 +17,7 @@ from .bounds import (
     overshoot,
     residual_bound,
 )
+from .feedback import feedback_law
 from .kernels import backstepping_control, series_terms, solve_kernel
 from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from .pide_simulate import pide_kernel_controller, simulate_pide
@@ -35,6 +37,8 @@ __all__ = [
     "decay_rate",
     "epsilon_star",
     "feedback_epsilon_star",
+    "feedback_law",
+    "feedback_lipschitz_constant",
     "kernel_controller",
     "kernel_sup_bound",
     "lipschitz_constant",

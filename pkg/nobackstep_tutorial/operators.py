@@ -59,7 +59,7 @@ class MLP(nn.Sequential):
     layers : sequence of int
         Widths, input first; at least two entries.
     activation : str
-        Nonlinearity between layers, see :data:`ACTIVATIONS`.
+        Nonlinearity between layers, see ``ACTIVATIONS``.
     final_activation : bool
         Apply the nonlinearity after the last layer too (the paper's trunk does).
     init : {"torch", "xavier", "kaiming"}
@@ -290,7 +290,7 @@ class KernelDeepONet(nn.Module):
     latent : int
         Latent width ``p`` (number of trunk basis functions, or of POD modes).
     activation : str
-        Nonlinearity, see :data:`ACTIVATIONS`.
+        Nonlinearity, see ``ACTIVATIONS``.
     trunk_final_activation : bool
         Nonlinearity on the trunk output too (the paper's choice).
     init : {"torch", "xavier", "kaiming"}

@@ -118,13 +118,15 @@ def random_smooth_functions(
     n_modes: int = 12,
     smoothness: float = 2.0,
 ) -> FloatArray:
-    """Random smooth functions on the grid, each scaled to a prescribed sup norm.
+    """Random smooth functions of controlled size: Lipschitz test and training states.
 
-    Each function is a random series ``sum_j a_j phi_j(x)`` with independent Gaussian
-    coefficients of standard deviation ``(1 + j)^(-smoothness)``, then rescaled so that its
-    largest absolute value on the grid equals ``sup_norm``. The basis ``phi_j`` is either the
-    Chebyshev polynomials ``T_j(2x - 1)`` or the Fourier modes ``1, cos(pi x), sin(pi x),
-    cos(2 pi x), ...``.
+    Each sample is a series ``sum_{j < n_modes} c_j phi_j(x)`` with independent
+    ``c_j ~ N(0, (1 + j)^(-2 smoothness))``, rescaled so that its sup norm on the grid equals
+    the requested ``sup_norm``. The basis is the Chebyshev polynomials ``T_j(2x - 1)`` or the
+    Fourier modes ``1, cos(pi x), sin(pi x), cos(2 pi x), ...``. A Chebyshev sample is a
+    polynomial of degree ``d = n_modes - 1`` and obeys Markov's inequality
+    ``||f'||_inf <= 2 d^2 ||f||_inf`` on [0, 1]: it is Lipschitz with a constant known in
+    advance, unlike white noise on the grid.
 
     Parameters
     ----------
@@ -133,15 +135,15 @@ def random_smooth_functions(
     n_samples : int
         Number of functions, at least 1.
     sup_norm : float or array_like, shape (n_samples,)
-        The grid sup norm of each function, finite and non-negative.
+        Sup norm of each function on the grid (finite, non-negative).
     rng : numpy.random.Generator or int
-        Random generator, or a seed for ``numpy.random.default_rng``.
+        Source of randomness, or a seed for ``numpy.random.default_rng``.
     kind : {"chebyshev", "fourier"}
         The basis.
     n_modes : int
         Number of basis functions, at least 1.
     smoothness : float
-        Decay exponent of the coefficients' standard deviations, non-negative.
+        Non-negative decay exponent of the coefficients' standard deviations.
 
     Returns
     -------
@@ -151,7 +153,9 @@ def random_smooth_functions(
     Raises
     ------
     ValueError
-        For a bad grid, a bad count, a negative or non-finite norm, or an unknown basis.
+        For a bad grid, a non-positive ``n_samples`` or ``n_modes``, an unknown basis, a
+        negative ``smoothness``, or a ``sup_norm`` that is negative, non-finite or of the
+        wrong shape.
     """
     grid, _ = check_grid(x)
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:

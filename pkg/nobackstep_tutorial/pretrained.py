@@ -44,7 +44,7 @@ REQUIRED_METADATA: tuple[str, ...] = (
 )
 ARCHITECTURES: dict[str, type[torch.nn.Module]] = {}
 # Modules whose import registers network classes (each learned operator adds its own).
-ARCHITECTURE_MODULES: tuple[str, ...] = ("operators", "pide_operators")
+ARCHITECTURE_MODULES: tuple[str, ...] = ("operators", "feedback_networks", "pide_operators")
 
 
 class OutOfDistributionWarning(UserWarning):

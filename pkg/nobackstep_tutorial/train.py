@@ -15,6 +15,9 @@ from pathlib import Path
 # name -> "module:function" (relative to this package); each operator adds its own entry.
 TRAINERS: dict[str, str] = {
     "beta_to_k": "training:train_beta_to_k",
+    "feedback_law": "feedback_training:train_feedback_law",
+    "feedback_law_paper": "feedback_training:train_paper_recipe",
+    "feedback_law_paper_net": "feedback_training:train_paper_net_closed_loop",
     "f_to_k": "pide_operators:train_f_to_k",
 }
 

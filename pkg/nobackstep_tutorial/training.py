@@ -357,7 +357,7 @@ def _train(
 # ---------------------------------------------------------------------------------------
 # The kernel operator beta -> k (Chapter 3)
 
-#: Data set of the shipped operator: the paper's distribution, labels from the 4th-order solver.
+#: The data set of the shipped operator (the paper's distribution, 4th-order labels).
 BETA_TO_K_DATA: dict[str, Any] = {
     "samples": 1000,
     "train": 900,
@@ -367,7 +367,8 @@ BETA_TO_K_DATA: dict[str, Any] = {
     "seed": 0,
     "label_method": "richardson",
 }
-#: Network of the shipped operator (keyword arguments of :class:`KernelDeepONet`).
+#: Keyword arguments of :class:`~nobackstep_tutorial.operators.KernelDeepONet` for the
+#: shipped operator.
 BETA_TO_K_NETWORK: dict[str, Any] = {
     "grid_points": 1001,
     "sensors": 101,
@@ -470,7 +471,7 @@ def fit_kernel_operator(
     progress: bool | None = None,
     threads: int | None = 1,
 ) -> tuple[KernelDeepONet, TrainingHistory]:
-    """Build a :class:`KernelDeepONet`, fit its normalization to ``train`` and train it.
+    """Build a :class:`~nobackstep_tutorial.operators.KernelDeepONet`, fit its normalization to ``train`` and train it.
 
     Parameters
     ----------
@@ -479,7 +480,7 @@ def fit_kernel_operator(
     test : KernelDataset, optional
         Held-out pairs; their mean relative L2 error is recorded in the history.
     network : dict, optional
-        Keyword arguments of :class:`KernelDeepONet` (default :data:`BETA_TO_K_NETWORK`,
+        Keyword arguments of :class:`~nobackstep_tutorial.operators.KernelDeepONet` (default :data:`BETA_TO_K_NETWORK`,
         with ``grid_points`` taken from the data).
     epochs, batch_size, lr, weight_decay, schedule, lbfgs_rounds, lbfgs_iterations, seed :
         Passed to :func:`train_network`.
