@@ -471,7 +471,9 @@ def fit_kernel_operator(
     progress: bool | None = None,
     threads: int | None = 1,
 ) -> tuple[KernelDeepONet, TrainingHistory]:
-    """Build a :class:`~nobackstep_tutorial.operators.KernelDeepONet`, fit its normalization to ``train`` and train it.
+    """Build a kernel DeepONet, fit its normalization to ``train`` and train it.
+
+    The network is a :class:`~nobackstep_tutorial.operators.KernelDeepONet`.
 
     Parameters
     ----------
@@ -480,8 +482,8 @@ def fit_kernel_operator(
     test : KernelDataset, optional
         Held-out pairs; their mean relative L2 error is recorded in the history.
     network : dict, optional
-        Keyword arguments of :class:`~nobackstep_tutorial.operators.KernelDeepONet` (default :data:`BETA_TO_K_NETWORK`,
-        with ``grid_points`` taken from the data).
+        Keyword arguments of the network (default ``BETA_TO_K_NETWORK``, with
+        ``grid_points`` taken from the data).
     epochs, batch_size, lr, weight_decay, schedule, lbfgs_rounds, lbfgs_iterations, seed :
         Passed to :func:`train_network`.
     query_points : int, optional
