@@ -84,7 +84,7 @@ def feedback_law(
     x : array_like, shape (n,)
         Uniform grid on [0, 1].
     method : str
-        Kernel solver, see :func:`nobackstep_tutorial.solve_kernel`.
+        Kernel solver, see :func:`~nobackstep_tutorial.kernels.solve_kernel`.
     rule : {"trapezoid", "simpson"}
         Quadrature rule, see :func:`quadrature_weights`.
 

@@ -1,15 +1,16 @@
 """Data sets of the feedback law ``(beta, u) -> U``: the paper's recipe and better ones.
 
 A data set pairs plants ``beta`` (the paper's Chebyshev family, ``gamma ~ U(2, 6)``) with
-states ``u`` and labels ``U = (K(beta) * u)(1)`` from :func:`feedback.feedback_law`. Three
-recipes for the states, each 100 plants times 500 states by default:
+states ``u`` and labels ``U = (K(beta) * u)(1)`` from
+:func:`~nobackstep_tutorial.feedback.feedback_law`. Three recipes for the states, each 100
+plants times 500 states by default:
 
 ``"paper"``
     The published code's: 500 white-noise states on the grid, 400 with values
     ``U(-10, 15)`` and 100 with values ``U(-1, 1)``, the same 500 for every plant.
 ``"smooth"``
-    Random polynomials of controlled sup norm (:func:`plants.random_smooth_functions`),
-    fresh for every plant, in the same two magnitudes: 400 with sup norm ``U(0, 15)``, 100
+    Random polynomials of controlled sup norm
+    (:func:`~nobackstep_tutorial.plants.random_smooth_functions`), fresh for every plant, in the same two magnitudes: 400 with sup norm ``U(0, 15)``, 100
     with sup norm ``U(0, 1)``.
 ``"closed-loop"``
     Half smooth states as above, half snapshots of closed-loop trajectories of the plant
@@ -104,7 +105,7 @@ def smooth_states(
 ) -> FloatArray:
     """Random polynomials with sup norms ``U(0, 15)`` (``n_large``) and ``U(0, 1)``.
 
-    Degree 9, coefficients decaying like ``1 / (1 + j)`` (:data:`SMOOTH`).
+    Degree 9, coefficients decaying like ``1 / (1 + j)`` (``SMOOTH``).
 
     Returns
     -------
@@ -178,7 +179,7 @@ def make_dataset(
     *,
     states_per_plant: int = 500,
 ) -> FeedbackDataset:
-    """Draw a data set of ``n_plants * states_per_plant`` pairs by one of :data:`RECIPES`.
+    """Draw a data set of ``n_plants * states_per_plant`` pairs by one of ``RECIPES``.
 
     Parameters
     ----------

@@ -68,7 +68,7 @@ def grid() -> np.ndarray:
 
 
 def training_set(name: str) -> FeedbackDataset:
-    """One of :data:`DATA_SETS`, drawn from the fixed seed ``TRAIN_SEED``."""
+    """One of ``DATA_SETS``, drawn from the fixed seed ``TRAIN_SEED``."""
     if name not in DATA_SETS:
         raise ValueError(f"unknown data set {name!r}; choose one of {', '.join(DATA_SETS)}")
     recipe, plants, states = DATA_SETS[name]
@@ -77,7 +77,7 @@ def training_set(name: str) -> FeedbackDataset:
 
 
 def test_set(name: str) -> FeedbackDataset:
-    """One of :data:`TEST_SETS`: 20 plants never trained on, 200 states each."""
+    """One of ``TEST_SETS``: 20 plants never trained on, 200 states each."""
     if name not in TEST_SETS:
         raise ValueError(f"unknown test set {name!r}; choose one of {', '.join(TEST_SETS)}")
     recipe, seed = TEST_SETS[name]
@@ -85,7 +85,7 @@ def test_set(name: str) -> FeedbackDataset:
 
 
 def build_learner(name: str, n: int = GRID_POINTS) -> nn.Module:
-    """A fresh network for one of :data:`LEARNERS`."""
+    """A fresh network for one of ``LEARNERS``."""
     if name == "paper-net":
         return PaperFeedbackNet(n=n)
     if name in ("composition-U", "composition-k"):
@@ -107,7 +107,7 @@ def train_and_evaluate(
 ) -> tuple[nn.Module, dict]:
     """Train ``learner`` on the data set ``data_name`` and evaluate it on every test set.
 
-    ``config`` defaults to the learner's entry of :data:`CONFIGS`.
+    ``config`` defaults to the learner's entry of ``CONFIGS``.
 
     Returns
     -------
@@ -137,7 +137,7 @@ def train_and_evaluate(
 
 
 def evaluate_on_test_sets(network: nn.Module) -> dict[str, dict[str, float]]:
-    """:func:`evaluate` on every one of :data:`TEST_SETS`, plus the kernel error.
+    """:func:`evaluate` on every one of ``TEST_SETS``, plus the kernel error.
 
     For a network with a ``kernel(beta)`` method (the composition) the entry ``"kernel"``
     holds the mean and largest relative L2 error of ``k_hat`` over the smooth test set's
@@ -271,7 +271,8 @@ def compose_with(kernel_operator: LearnedOperator, n: int = GRID_POINTS) -> nn.M
         A ``"kernel"`` operator (``op(beta) -> k_hat`` on its own grid ``op.x``).
     n : int
         The feedback law's grid; ``beta`` is interpolated to the kernel operator's grid and
-        ``k_hat`` back (see :class:`KernelQuadratureFeedback`).
+        ``k_hat`` back (see
+        :class:`~nobackstep_tutorial.feedback_networks.KernelQuadratureFeedback`).
 
     Returns
     -------
