@@ -10,8 +10,9 @@ plants times 500 states by default:
     ``U(-10, 15)`` and 100 with values ``U(-1, 1)``, the same 500 for every plant.
 ``"smooth"``
     Random polynomials of controlled sup norm
-    (:func:`~nobackstep_tutorial.plants.random_smooth_functions`), fresh for every plant, in the same two magnitudes: 400 with sup norm ``U(0, 15)``, 100
-    with sup norm ``U(0, 1)``.
+    (:func:`~nobackstep_tutorial.plants.random_smooth_functions`), fresh for every plant, in
+    the same two magnitudes: 400 with sup norm ``U(0, 15)``, 100 with sup
+    norm ``U(0, 1)``.
 ``"closed-loop"``
     Half smooth states as above, half snapshots of closed-loop trajectories of the plant
     under the exact law plus a random dither on the boundary input (so that the states

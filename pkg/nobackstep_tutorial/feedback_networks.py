@@ -188,8 +188,8 @@ class KernelQuadratureFeedback(nn.Module):
     is wrapped: ``beta`` is interpolated from this operator's grid of ``n`` points to the
     kernel net's grid, ``k_hat`` back (fixed cubic-spline matrices, a subsampling when the
     grids nest), and the trapezoid weights ``q`` of
-    :func:`~nobackstep_tutorial.feedback.quadrature_weights` are a fixed buffer. The control is linear
-    in ``u`` for every ``beta``: its error is ``((k - k_hat) * u)(1)``, zero for ``u = 0``.
+    :func:`~nobackstep_tutorial.feedback.quadrature_weights` are a fixed buffer. The control is
+    linear in ``u`` for every ``beta``: its error is ``((k - k_hat) * u)(1)``, zero for ``u = 0``.
 
     Parameters
     ----------
