@@ -6,39 +6,81 @@ simulators, the paper's bounds and the learned operators.
 
 from .bounds import (
     attraction_radius,
+    closed_loop_growth_rate,
     decay_rate,
     epsilon_star,
     feedback_epsilon_star,
+    inverse_kernel_bound,
     kernel_sup_bound,
     lipschitz_constant,
     overshoot,
     residual_bound,
+    sharp_epsilon,
 )
 from .kernels import backstepping_control, series_terms, solve_kernel
+from .margin import StabilityMargin, stability_margin, zero_frequency_margin
+from .observer import OutletObserver
 from .plants import chebyshev_beta, pide_f
 from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
+from .spectrum import Spectrum, closed_loop_spectrum, small_gain_abscissa
+from .stability import (
+    Certificate,
+    CertifiedFeedback,
+    best_lyapunov_weight,
+    certificate,
+    certified_feedback,
+    certify,
+    delta_from_error,
+    inverse_kernel,
+    kernel_residual,
+    lyapunov_decay_rate,
+    lyapunov_functional,
+    target_state,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Certificate",
+    "CertifiedFeedback",
     "LearnedOperator",
     "OutOfDistributionWarning",
+    "OutletObserver",
+    "Spectrum",
+    "StabilityMargin",
     "Trajectory",
     "attraction_radius",
     "backstepping_control",
+    "best_lyapunov_weight",
+    "certificate",
+    "certified_feedback",
+    "certify",
     "chebyshev_beta",
+    "closed_loop_growth_rate",
+    "closed_loop_spectrum",
     "decay_rate",
+    "delta_from_error",
     "epsilon_star",
     "feedback_epsilon_star",
+    "inverse_kernel",
+    "inverse_kernel_bound",
     "kernel_controller",
+    "kernel_residual",
     "kernel_sup_bound",
     "lipschitz_constant",
     "load_pretrained",
+    "lyapunov_decay_rate",
+    "lyapunov_functional",
     "overshoot",
     "pide_f",
     "residual_bound",
     "series_terms",
+    "sharp_epsilon",
     "simulate",
+    "small_gain_abscissa",
     "solve_kernel",
+    "stability_margin",
+    "target_state",
+    "zero_frequency_margin",
 ]

@@ -13,19 +13,24 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .grids import FloatArray
+from .grids import FloatArray, check_grid, check_values
 from .kernels import series_terms
+from .spectrum import growth_rate_of_residual
+from .stability import kernel_residual
 
 __all__ = [
     "attraction_radius",
+    "closed_loop_growth_rate",
     "decay_rate",
     "epsilon_star",
     "feedback_epsilon_star",
+    "inverse_kernel_bound",
     "kernel_sup_bound",
     "lipschitz_constant",
     "overshoot",
     "residual_bound",
     "series_terms",
+    "sharp_epsilon",
 ]
 
 
@@ -134,3 +139,78 @@ def residual_bound(eps: ArrayLike, B_beta: ArrayLike, c: ArrayLike) -> FloatArra
     weight = _positive(c, "c")
     gain = (1.0 + _nonnegative(B_beta, "B_beta")) * np.exp(weight / 2) / np.sqrt(weight)
     return gain * _nonnegative(eps, "eps")
+
+
+def inverse_kernel_bound(beta_bar: ArrayLike, eps: ArrayLike, x: ArrayLike) -> FloatArray:
+    """Lemma 3: ``|l_hat(x)| <= (bbar + dbar) e^{dbar x}`` with ``dbar = (1 + bbar) eps``."""
+    bbar = _nonnegative(beta_bar, "beta_bar")
+    delta_bar = (1.0 + bbar) * _nonnegative(eps, "eps")
+    return (bbar + delta_bar) * np.exp(delta_bar * np.asarray(x, dtype=np.float64))
+
+
+def sharp_epsilon(B: ArrayLike) -> FloatArray:
+    """``2 / (2 + B)``: the exact sup-norm kernel accuracy that guarantees stability.
+
+    Every ``k_hat`` with ``||k - k_hat||_inf < 2 / (2 + B)`` stabilizes every plant with
+    ``||beta||_inf <= B``: then ``||delta||_L1 <= eps (1 + B / 2) < 1`` and the small-gain
+    test of :mod:`nobackstep_tutorial.stability` passes. No larger bound holds: for
+    ``beta = -B`` and ``k_hat = k + eps`` the residual is ``delta = eps (1 + B x) >= 0`` and
+    the closed loop has a root at ``lambda = 0`` for ``eps = 2 / (2 + B)``. It exceeds
+    :func:`epsilon_star` by the factor ``e (1 + B) / (2 + B)``, between ``e / 2`` and ``e``.
+    """
+    return 2.0 / (2.0 + _nonnegative(B, "B"))
+
+
+def closed_loop_growth_rate(
+    beta: ArrayLike,
+    kernel_hat: ArrayLike,
+    x: ArrayLike,
+    *,
+    zero_tolerance: float | None = None,
+    **options,
+) -> float:
+    """Exact exponential growth rate of the plant under the feedback ``U = (k_hat * u)(1)``.
+
+    The largest real part of a root of ``1 = integral_0^1 delta(s) e^{-lambda s} ds``, with
+    ``delta`` the kernel-equation residual (:func:`~nobackstep_tutorial.stability.
+    kernel_residual`); negative means exponentially stable with that rate. The roots are
+    found and certified as described in :mod:`nobackstep_tutorial.spectrum`.
+
+    Parameters
+    ----------
+    beta : array_like, shape (n,)
+        Recirculation coefficient.
+    kernel_hat : array_like, shape (n,)
+        The feedback kernel.
+    x : array_like, shape (n,)
+        Uniform grid.
+    zero_tolerance : float, optional
+        A residual with ``max |delta|`` at or below it counts as zero; default
+        ``1e-10 (1 + max |beta|) (1 + max |k_hat|)``, above the rounding error of the
+        residual. Pass 0 to analyse even a rounding-level residual.
+    **options
+        Passed to :func:`~nobackstep_tutorial.spectrum.closed_loop_spectrum`.
+
+    Returns
+    -------
+    float
+        The spectral abscissa; ``-inf`` when ``delta`` is zero (the exact kernel of the
+        discrete equation: the loop then reaches zero in finite time, ``t = 1``). A kernel
+        exact only to ``O(h^2)`` gives a large negative finite rate instead.
+
+    Raises
+    ------
+    ValueError
+        For a bad grid or mismatched, non-finite or batched inputs.
+    """
+    grid, _ = check_grid(x)
+    b = check_values(beta, grid, "beta")
+    k_hat = check_values(kernel_hat, grid, "kernel_hat")
+    if b.ndim != 1 or k_hat.ndim != 1:
+        raise ValueError("closed_loop_growth_rate takes one beta and one kernel of shape (n,)")
+    delta = kernel_residual(b, k_hat, grid)
+    if zero_tolerance is None:
+        zero_tolerance = 1e-10 * (1 + np.max(np.abs(b))) * (1 + np.max(np.abs(k_hat)))
+    if np.max(np.abs(delta)) <= zero_tolerance:
+        return -np.inf
+    return growth_rate_of_residual(delta, **options)
