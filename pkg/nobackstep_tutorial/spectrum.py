@@ -478,8 +478,12 @@ def closed_loop_spectrum(
     # argument principle a contour through a real root).
     sigmas = np.linspace(max(floor, sigma_up - 30.0), sigma_up, 301)
     on_axis = np.real(char(sigmas + 0j))
+    on_axis[np.abs(on_axis) < 1e-13] = 0.0
+    zeros = np.flatnonzero(on_axis == 0.0)
     changes = np.flatnonzero(np.sign(on_axis[:-1]) * np.sign(on_axis[1:]) < 0)
-    if changes.size:
+    if zeros.size and (not changes.size or zeros[-1] > changes[-1]):
+        roots.append(complex(sigmas[zeros[-1]]))
+    elif changes.size:
         i = changes[-1]
         real_part = lambda sigma: float(np.real(char(np.array([sigma + 0j]))[0]))  # noqa: E731
         roots.append(complex(brentq(real_part, sigmas[i], sigmas[i + 1], xtol=1e-14)))

@@ -109,6 +109,34 @@ def target_state(trajectory: Trajectory, kernel_hat: ArrayLike) -> FloatArray:
     return trajectory.u - convolve(k_hat, trajectory.u, h)
 
 
+def compatible_state(
+    u0: ArrayLike, kernel_hat: ArrayLike, x: ArrayLike, *, power: int = 8
+) -> FloatArray:
+    """``u0 + alpha x^power`` with ``w_hat(1) = 0``: initial data the feedback agrees with.
+
+    Lemma 2 differentiates ``V`` along solutions of the target system, whose boundary
+    condition ``w_hat(1, t) = 0`` a generic ``u0`` violates at ``t = 0``. On a grid that jump
+    enters ``V`` as an ``O(h)`` artifact of the first step; initial data corrected near
+    ``x = 1`` avoid it.
+
+    Raises
+    ------
+    ValueError
+        For bad arrays, or if ``x^power`` itself has ``w_hat(1) = 0`` (choose another power).
+    """
+    grid, h = check_grid(x)
+    state = check_values(u0, grid, "u0")
+    k_hat = check_values(kernel_hat, grid, "kernel_hat")
+    bump = grid**power
+
+    def mismatch(values: FloatArray) -> float:
+        return float(values[-1] - convolve(k_hat, values, h)[-1])
+
+    if abs(mismatch(bump)) < 1e-12:
+        raise ValueError(f"x^{power} cannot correct the boundary value; choose another power")
+    return state - mismatch(state) / mismatch(bump) * bump
+
+
 def lyapunov_functional(w_hat: ArrayLike, x: ArrayLike, c: float) -> FloatArray:
     """``V = integral_0^1 e^{c x} w_hat(x)^2 dx`` over the last axis (trapezoid rule)."""
     grid, h = check_grid(x)
