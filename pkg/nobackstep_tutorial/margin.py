@@ -18,8 +18,10 @@ and ``t -> ||Re a + t Im a||_1`` is convex and piecewise linear, minimized at a 
 median of the breakpoints ``-Re a_j / Im a_j`` with weights ``|Im a_j|``. The minimizing
 error is bang-bang, ``k_tilde = sign(Re a + t Im a) / G``, with one entry adjusted so that the
 imaginary constraint holds exactly. The outer problem is a scan over ``omega`` with local
-refinement; ``G(omega) <= 1 + (2 ||beta||_inf + TV(beta)) / omega`` bounds what lies beyond
-the scanned range.
+refinement. Beyond the scanned range ``G(omega) <= ||Re a||_1 <= 2 / pi + (pi + 2
+||beta||_inf + TV(beta)) / omega``: ``a(y) = e^{-i omega y} (-1 + integral_0^{1-y} beta(r)
+e^{-i omega r} dr)``, the mean of ``|cos|`` is ``2 / pi`` up to one partial period, and the
+inner integral is ``O(1 / omega)`` by parts.
 
 Everything is discrete and consistent with :func:`~nobackstep_tutorial.bounds.
 closed_loop_growth_rate`: ``R`` is the trapezoid convolution of the package and ``D`` the
@@ -150,8 +152,8 @@ def stability_margin(
         Scan step of the crossing frequency (the maximum is refined locally afterwards).
     omega_limit : float
         The scan is extended in blocks of 25 until the tail bound
-        ``1 + (2 ||beta||_inf + TV(beta)) / omega`` drops below the largest ``G`` found,
-        but not beyond this frequency.
+        ``2 / pi + (pi + 2 ||beta||_inf + TV(beta)) / omega`` drops below the largest ``G``
+        found, but not beyond this frequency.
 
     Returns
     -------
@@ -168,7 +170,7 @@ def stability_margin(
         raise ValueError(f"stability_margin takes one beta of shape (n,), got {b.shape}")
     if not (0 < omega_step < omega_limit):
         raise ValueError("need 0 < omega_step < omega_limit")
-    reach = 2 * float(np.max(np.abs(b))) + float(np.sum(np.abs(np.diff(b))))
+    reach = np.pi + 2 * float(np.max(np.abs(b))) + float(np.sum(np.abs(np.diff(b))))
     block = 25.0
     omegas = np.empty(0)
     gains = np.empty(0)
@@ -181,7 +183,7 @@ def stability_margin(
             [_gain(b, new[i : i + 256], h)[0] for i in range(0, new.size, 256)]
         )
         omegas, gains = np.concatenate([omegas, new]), np.concatenate([gains, new_gain])
-        tail = 1.0 + reach / omega_max
+        tail = 2.0 / np.pi + reach / omega_max
         if tail < gains.max() or omega_max >= omega_limit:
             break
     best = float(omegas[np.argmax(gains)])

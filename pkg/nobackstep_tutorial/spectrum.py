@@ -436,6 +436,7 @@ def closed_loop_spectrum(
     delta: ArrayLike,
     *,
     companion_size: int = 128,
+    polished: int = 12,
     tolerance: float | None = None,
 ) -> Spectrum:
     """The rightmost roots of ``1 = integral_0^1 delta(s) e^{-lambda s} ds``.
@@ -447,6 +448,9 @@ def closed_loop_spectrum(
     companion_size : int
         Steps of the discretization that supplies Newton's starting points (the result does
         not depend on it: a missed root is caught by the argument principle).
+    polished : int
+        How many of the rightmost candidates are refined by Newton's method (and listed in
+        :attr:`Spectrum.roots`); again the abscissa does not depend on it.
     tolerance : float, optional
         Width ``tau`` of the strip right of the rightmost root that is not searched;
         default ``1e-4 (1 + |sigma|)``.
@@ -470,7 +474,9 @@ def closed_loop_spectrum(
     floor = sigma_up - 60.0
     keep = (candidates.real > floor) & (candidates.imag >= -1e-9)
     keep &= np.abs(candidates) <= 2 * height_bound(values, floor) + 10
-    lam, ok = _newton(char, candidates[keep])
+    candidates = candidates[keep]
+    candidates = candidates[np.argsort(-candidates.real)[:polished]]
+    lam, ok = _newton(char, candidates)
     found = lam[ok]
     found = found[found.real <= sigma_up + 1e-6]
     roots = list(found.real + 1j * np.abs(found.imag))
