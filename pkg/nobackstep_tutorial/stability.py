@@ -279,7 +279,8 @@ def certify(
     -------
     float or None
         The larger of the small-gain and Lyapunov rates (see :func:`certificate`) if it
-        exceeds ``min_rate``, else ``None``.
+        exceeds ``min_rate``, else ``None``; ``inf`` for a zero residual (the exact kernel of
+        the discrete equation, with which the loop reaches zero in finite time).
     """
     result = certificate(beta, kernel_hat, x)
     return result.decay_rate if result.decay_rate > min_rate else None
