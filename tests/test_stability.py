@@ -185,6 +185,13 @@ def test_certified_feedback_falls_back_to_the_solver() -> None:
     assert bad(0.0, np.ones_like(X)) == pytest.approx(np.trapezoid(solve_kernel(BETA, X), X))
 
 
+def test_certified_feedback_treats_a_broken_network_as_uncertified() -> None:
+    broken = certified_feedback(BETA, X, lambda beta: np.full_like(beta, np.inf))
+    assert broken.source == "solver"
+    with pytest.raises(ValueError, match="shape"):
+        certified_feedback(BETA, X, lambda beta: beta[:-1])
+
+
 def test_bad_inputs_raise() -> None:
     with pytest.raises(ValueError, match="kernel_hat"):
         kernel_residual(BETA, np.ones(5), X)

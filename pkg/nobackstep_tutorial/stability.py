@@ -330,6 +330,8 @@ def certified_feedback(
 ) -> CertifiedFeedback:
     """Use ``learned(beta)`` if :func:`certify` accepts it, otherwise solve for the kernel.
 
+    A learned kernel with non-finite values counts as not certified.
+
     Parameters
     ----------
     beta : array_like, shape (n,)
@@ -349,8 +351,12 @@ def certified_feedback(
     """
     grid, _ = check_grid(x)
     b = check_values(beta, grid, "beta")
-    k_hat = check_values(learned(b), grid, "learned(beta)")
-    rate = certify(b, k_hat, grid, min_rate=min_rate)
+    k_hat = np.asarray(learned(b), dtype=np.float64)
+    if k_hat.shape != grid.shape:
+        raise ValueError(f"learned(beta) must have shape {grid.shape}, got {k_hat.shape}")
+    # A network can fail outright (overflow far outside its training set): that is a
+    # failed certificate, not an error.
+    rate = certify(b, k_hat, grid, min_rate=min_rate) if np.all(np.isfinite(k_hat)) else None
     if rate is not None:
         return CertifiedFeedback(kernel=k_hat, source="learned", certified_rate=rate, x=grid)
     exact = solve_kernel(b, grid, method)  # type: ignore[arg-type]
