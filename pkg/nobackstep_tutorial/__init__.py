@@ -6,45 +6,84 @@ simulators, the paper's bounds and the learned operators.
 
 from .bounds import (
     attraction_radius,
+    closed_loop_growth_rate,
     decay_rate,
     epsilon_star,
     feedback_epsilon_star,
     feedback_lipschitz_constant,
+    inverse_kernel_bound,
     kernel_sup_bound,
     lipschitz_constant,
     lipschitz_constant_proof,
     lipschitz_constant_sharp,
     overshoot,
     residual_bound,
+    sharp_epsilon,
 )
 from .feedback import feedback_law
 from .kernels import backstepping_control, series_terms, solve_kernel
+from .margin import StabilityMargin, stability_margin, zero_frequency_margin
+from .observer import OutletObserver
 from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from .pide_simulate import pide_kernel_controller, simulate_pide
 from .plants import chebyshev_beta, pide_f, random_smooth_functions
 from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
+from .spectrum import Spectrum, closed_loop_spectrum, small_gain_abscissa
+from .stability import (
+    Certificate,
+    CertifiedFeedback,
+    best_lyapunov_weight,
+    certificate,
+    certified_feedback,
+    certify,
+    compatible_state,
+    delta_from_error,
+    inverse_kernel,
+    kernel_residual,
+    lyapunov_decay_rate,
+    lyapunov_functional,
+    target_state,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Certificate",
+    "CertifiedFeedback",
     "LearnedOperator",
     "OutOfDistributionWarning",
+    "OutletObserver",
+    "Spectrum",
+    "StabilityMargin",
     "Trajectory",
     "attraction_radius",
     "backstepping_control",
+    "best_lyapunov_weight",
+    "certificate",
+    "certified_feedback",
+    "certify",
     "chebyshev_beta",
+    "closed_loop_growth_rate",
+    "closed_loop_spectrum",
+    "compatible_state",
     "decay_rate",
+    "delta_from_error",
     "epsilon_star",
     "feedback_epsilon_star",
     "feedback_law",
     "feedback_lipschitz_constant",
+    "inverse_kernel",
+    "inverse_kernel_bound",
     "kernel_controller",
+    "kernel_residual",
     "kernel_sup_bound",
     "lipschitz_constant",
     "lipschitz_constant_proof",
     "lipschitz_constant_sharp",
     "load_pretrained",
+    "lyapunov_decay_rate",
+    "lyapunov_functional",
     "overshoot",
     "pide_f",
     "pide_kernel_controller",
@@ -53,8 +92,13 @@ __all__ = [
     "residual_bound",
     "richardson_pide_kernel",
     "series_terms",
+    "sharp_epsilon",
     "simulate",
     "simulate_pide",
+    "small_gain_abscissa",
     "solve_kernel",
     "solve_pide_kernel",
+    "stability_margin",
+    "target_state",
+    "zero_frequency_margin",
 ]
