@@ -260,3 +260,41 @@ def test_learned_operator_checks_shapes_and_bound(saved_kernel_operator) -> None
         operator(np.zeros((2, 3, 41)))
     with pytest.raises(ValueError, match="non-finite"):
         operator(np.full(41, np.inf))
+
+
+def test_trunk_cache_follows_parameter_changes() -> None:
+    torch.manual_seed(0)
+    beta, kernel = small_data()
+    net = KernelDeepONet(**SMALL)
+    net.fit_normalization(beta, kernel)
+    net.eval()
+    tensor = torch.as_tensor(beta, dtype=torch.float32)
+    with torch.no_grad():
+        first = net(tensor)
+        assert torch.equal(net(tensor), first)  # served from the cache
+        net.deeponet.trunk[0].weight.mul_(1.5)
+        changed = net(tensor)
+    assert not torch.allclose(changed, first)
+    assert torch.allclose(changed, net(tensor).detach(), rtol=1e-5, atol=1e-5)  # no cache
+    other = KernelDeepONet(**SMALL)
+    with torch.no_grad():
+        other(tensor)
+        other.load_state_dict(net.state_dict())
+        assert torch.allclose(other.eval()(tensor), changed, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("floor", [0.1, 1.0])
+def test_input_scale_floor_keeps_other_inputs_of_order_one(floor: float) -> None:
+    beta, kernel = small_data()
+    net = KernelDeepONet(**SMALL, input_scale_floor=floor)
+    net.fit_normalization(beta, kernel)
+    spread = beta[:, sensor_indices(41, 11)].std(0, ddof=1)
+    assert spread[-1] == 0.0  # every Chebyshev coefficient equals its amplitude at x = 1
+    assert float(net.input_scale.min()) == pytest.approx(floor * spread.max(), rel=1e-5)
+    other = torch.as_tensor(chebyshev_beta(np.linspace(0, 1, 41), 5.0, amplitude=7.0))
+    standardized = (other[None, sensor_indices(41, 11)].float() - net.input_shift) / (
+        net.input_scale
+    )
+    assert float(standardized.abs().max()) < 10 / floor
+    with pytest.raises(ValueError, match="input_scale_floor"):
+        KernelDeepONet(**SMALL, input_scale_floor=0.0)

@@ -162,7 +162,12 @@ class DeepONet(nn.Module):
         self.bias = nn.Parameter(torch.zeros((), dtype=dtype))
 
     def forward(
-        self, sensors: torch.Tensor, locations: torch.Tensor, *, return_extra: bool = False
+        self,
+        sensors: torch.Tensor,
+        locations: torch.Tensor | None = None,
+        *,
+        basis: torch.Tensor | None = None,
+        return_extra: bool = False,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """Evaluate ``G(u)`` at the given locations.
 
@@ -174,6 +179,9 @@ class DeepONet(nn.Module):
             Where to evaluate the output functions: shared by the batch, or one set per
             input function. Without a trunk network: the basis values there, shape
             (q, p) or (batch, q, p).
+        basis : Tensor, optional
+            Trunk outputs computed beforehand (shape (q, p) or (batch, q, p)), used in place
+            of ``trunk(locations)``: on a fixed grid the trunk need not be evaluated again.
         return_extra : bool
             Also return the extra branch outputs.
 
@@ -185,7 +193,10 @@ class DeepONet(nn.Module):
         """
         branch = self.branch(sensors)
         coefficients, extra = branch[:, : self.latent], branch[:, self.latent :]
-        basis = locations if self.trunk is None else self.trunk(locations)
+        if basis is None:
+            if locations is None:
+                raise ValueError("give the locations or the basis values")
+            basis = locations if self.trunk is None else self.trunk(locations)
         if basis.ndim == 2:
             output = coefficients @ basis.T + self.bias
         else:
@@ -297,6 +308,12 @@ class KernelDeepONet(nn.Module):
         Weight initialization.
     normalize_input : bool
         Standardize the sensor values (else pass them raw).
+    input_scale_floor : float
+        Lower bound of each sensor's scale, relative to the largest one. Where the training
+        inputs hardly vary (every Chebyshev coefficient equals its amplitude at ``x = 1``),
+        dividing by their own spread would amplify any other input enormously; the floor
+        keeps the standardized inputs of order one for such inputs too. ``1`` divides every
+        sensor by the same number.
     input_components : int
         If positive, whiten the standardized sensor values: project them on their first
         ``input_components`` principal directions in the training set, scaled to unit
@@ -330,6 +347,7 @@ class KernelDeepONet(nn.Module):
         trunk_final_activation: bool = False,
         init: Initialization = "torch",
         normalize_input: bool = True,
+        input_scale_floor: float = 1.0,
         input_components: int = 0,
         output_scaling: OutputScaling = "amplitude",
         learn_remainder: bool = False,
@@ -347,7 +365,10 @@ class KernelDeepONet(nn.Module):
             raise ValueError(f"a POD trunk needs 1 <= latent <= {grid.size} modes, got {latent}")
         if not 0 <= input_components <= sensors:
             raise ValueError(f"need 0 <= input_components <= sensors, got {input_components}")
+        if not 0 < input_scale_floor <= 1:
+            raise ValueError(f"input_scale_floor must be in (0, 1], got {input_scale_floor}")
         self.normalize_input = normalize_input
+        self.input_scale_floor = float(input_scale_floor)
         self.input_components = int(input_components)
         self.features = FourierFeatures(trunk_features)
         self.output_scaling = output_scaling
@@ -401,7 +422,9 @@ class KernelDeepONet(nn.Module):
             if self.normalize_input or self.input_components:
                 at_sensors = beta_t[:, self.sensor_index]
                 self.input_shift.copy_(at_sensors.mean(0))
-                self.input_scale.copy_(at_sensors.std(0).clamp_min(1e-6))
+                spread = at_sensors.std(0)
+                floor = self.input_scale_floor * float(spread.max())
+                self.input_scale.copy_(spread.clamp_min(max(floor, 1e-12)))
             if self.input_components:
                 centred = beta_t[:, self.sensor_index] - self.input_shift
                 centred = centred / self.input_scale
@@ -451,11 +474,9 @@ class KernelDeepONet(nn.Module):
         if self.input_components:
             sensors = sensors @ self.input_projection.T
         index = slice(None) if query is None else query
-        if self.trunk == "pod":
-            locations = self.basis[index]
-        else:
-            locations = self.features(self.locations[index, None])
-        standardized, extra = self.deeponet(sensors, locations, return_extra=True)
+        standardized, extra = self.deeponet(
+            sensors, basis=self.trunk_values(query), return_extra=True
+        )
         output = self.output_shift[index] + self.output_scale[index] * standardized
         if self.output_scaling == "amplitude":
             shift, scale = self.amplitude_stats
@@ -463,6 +484,26 @@ class KernelDeepONet(nn.Module):
         if self.learn_remainder:
             output = output - beta[:, index].to(output.dtype)
         return output
+
+    def trunk_values(self, query: torch.Tensor | None = None) -> torch.Tensor:
+        """The trunk's basis functions on the grid (or at ``query``), shape (q, p).
+
+        Outside training (evaluation mode, no gradients) the values on the whole grid are
+        computed once and reused until a trunk parameter changes: evaluating the operator
+        then costs one branch evaluation and one matrix product.
+        """
+        index = slice(None) if query is None else query
+        if self.trunk == "pod":
+            return self.basis[index]
+        trunk = self.deeponet.trunk
+        if query is not None or self.training or torch.is_grad_enabled():
+            return trunk(self.features(self.locations[index, None]))
+        key = tuple((p.data_ptr(), p._version) for p in trunk.parameters())
+        cache = getattr(self, "_trunk_cache", None)
+        if cache is None or cache[0] != key:
+            cache = (key, trunk(self.features(self.locations[:, None])))
+            self._trunk_cache = cache
+        return cache[1]
 
 
 def parameter_table(network: nn.Module) -> list[tuple[str, tuple[int, ...], int]]:

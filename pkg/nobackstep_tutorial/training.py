@@ -380,6 +380,7 @@ BETA_TO_K_NETWORK: dict[str, Any] = {
     "trunk_final_activation": False,
     "init": "torch",
     "normalize_input": True,
+    "input_scale_floor": 1.0,
     "input_components": 0,
     "output_scaling": "amplitude",
     "learn_remainder": False,
