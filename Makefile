@@ -18,7 +18,7 @@ MATHJAX_PARTS := tex-chtml.js input output/chtml a11y ui sre
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_INSTALL := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q
 
-.PHONY: install mathjax browser book test lab chapter-times clean
+.PHONY: install mathjax browser book test lab chapter-times benchmarks clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -63,6 +63,11 @@ lab: $(STAMP)
 ## Execute every chapter once and record its wall time in benchmarks/results/chapter_times.json.
 chapter-times: $(STAMP)
 	$(BIN)/python benchmarks/chapter_times.py
+
+## Every benchmark script: prints its table and rewrites benchmarks/results/*.json.
+benchmarks: $(STAMP)
+	cd benchmarks && for script in bench_kernels.py bench_pide.py bench_feedback.py bench_operators.py; do \
+		../$(BIN)/python $$script || exit 1; done
 
 clean:
 	rm -rf _build

@@ -21,9 +21,14 @@ import jupytext
 import nbformat
 import pytest
 import yaml
+from hypothesis import settings as hypothesis_settings
 from nbval.plugin import IPyNbCell, IPyNbFile, find_comment_markers, find_metadata_tags
 
 ROOT = Path(__file__).parent
+
+# Property-based tests draw the same examples on every run: CI results do not depend on luck.
+hypothesis_settings.register_profile("deterministic", derandomize=True, print_blob=True)
+hypothesis_settings.load_profile("deterministic")
 EXECUTED = ROOT / "_build" / "executed"
 
 
@@ -105,21 +110,26 @@ def stage_book(stage: Path) -> None:
     """Copy the book's sources to ``stage``, swapping in the executed notebooks.
 
     A chapter that did not run cleanly in this session stays Markdown and is executed by the
-    build itself (myst-nb's ``auto`` mode), so a build test run on its own is meaningful too.
+    build itself, so a build test run on its own is meaningful too.
     """
     shutil.copytree(ROOT / "book", stage / "book", ignore=shutil.ignore_patterns("*.ipynb"))
     for name in ("pkg", "data", "benchmarks"):
         if (ROOT / name).exists():
             (stage / name).symlink_to(ROOT / name)
     shutil.copy(ROOT / "_toc.yml", stage / "_toc.yml")
-    config = yaml.safe_load((ROOT / "_config.yml").read_text())
-    config["execute"]["execute_notebooks"] = "auto"
-    (stage / "_config.yml").write_text(yaml.safe_dump(config))
+    executed = []
     for notebook in EXECUTED.glob("*.ipynb"):
         chapter = stage / "book" / (notebook.stem + ".md")
         if chapter.exists():
             chapter.unlink()
             shutil.copy(notebook, stage / "book" / notebook.name)
+            executed.append(f"book/{notebook.name}")
+    # Execute only what did not run here: myst-nb's "auto" mode would re-run any notebook with
+    # a cell that has no output, so the executed ones are excluded from execution instead.
+    config = yaml.safe_load((ROOT / "_config.yml").read_text())
+    config["execute"]["execute_notebooks"] = "force"
+    config["execute"]["exclude_patterns"] = executed
+    (stage / "_config.yml").write_text(yaml.safe_dump(config))
 
 
 @dataclass(frozen=True)

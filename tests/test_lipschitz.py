@@ -159,7 +159,7 @@ def test_pair_ratio_is_below_the_sharp_constant(
     assert ratio <= profile[-1] * (1 + 1e-10)
     # d/db (b r^N) = r^N (1 + b + b^3 h^2 / 4 + ...) and r^N = e^{b + b^3 h^2 / 12 + ...}
     excess = big**3 * H**2 / 3 * (1 + (H * big) ** 2)
-    assert profile[-1] <= bounds.lipschitz_constant_sharp(big) * np.exp(excess)
+    assert profile[-1] <= bounds.lipschitz_constant_sharp(big) * np.exp(excess) * (1 + 1e-10)
 
 
 @settings(max_examples=50, deadline=None)

@@ -455,9 +455,10 @@ def closed_loop_growth_rate(
     """Exact exponential growth rate of the plant under the feedback ``U = (k_hat * u)(1)``.
 
     The largest real part of a root of ``1 = integral_0^1 delta(s) e^{-lambda s} ds``, with
-    ``delta`` the kernel-equation residual (:func:`~nobackstep_tutorial.stability.
-    kernel_residual`); negative means exponentially stable with that rate. The roots are
-    found and certified as described in :mod:`nobackstep_tutorial.spectrum`.
+    ``delta`` the kernel-equation residual
+    (:func:`~nobackstep_tutorial.stability.kernel_residual`); negative means exponentially
+    stable with that rate. The roots are found and certified as described in
+    :mod:`nobackstep_tutorial.spectrum`.
 
     Parameters
     ----------

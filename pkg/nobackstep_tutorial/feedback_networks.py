@@ -14,7 +14,7 @@
     or on the kernels.
 
 Both take float tensors ``beta`` and ``u`` of shape ``(batch, n)`` and return ``(batch,)``,
-the calling convention of a ``"feedback"`` :class:`~nobackstep_tutorial.LearnedOperator`.
+the calling convention of a ``"feedback"`` :class:`~nobackstep_tutorial.pretrained.LearnedOperator`.
 """
 
 from __future__ import annotations

@@ -23,9 +23,9 @@ refinement. Beyond the scanned range ``G(omega) <= ||Re a||_1 <= 2 / pi + (pi + 
 e^{-i omega r} dr)``, the mean of ``|cos|`` is ``2 / pi`` up to one partial period, and the
 inner integral is ``O(1 / omega)`` by parts.
 
-Everything is discrete and consistent with :func:`~nobackstep_tutorial.bounds.
-closed_loop_growth_rate`: ``R`` is the trapezoid convolution of the package and ``D`` the
-exact transform of the piecewise-linear ``delta``.
+Everything is discrete and consistent with
+:func:`~nobackstep_tutorial.bounds.closed_loop_growth_rate`: ``R`` is the trapezoid
+convolution of the package and ``D`` the exact transform of the piecewise-linear ``delta``.
 """
 
 from __future__ import annotations

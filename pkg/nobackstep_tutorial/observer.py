@@ -163,7 +163,7 @@ class OutletObserver:
         return self._step * self.dt
 
     def estimate(self, t: float | None = None) -> FloatArray:
-        """The observer state ``u_obs(xi, t)`` on :attr:`xi` at a past step (default: last).
+        """The observer state ``u_obs(xi, t)`` on ``xi`` at a past step (default: last).
 
         Evaluates the explicit solution with the trapezoid rule along each characteristic,
         ``O(n^2)``; ``u_obs(1, t) = U(t)``.

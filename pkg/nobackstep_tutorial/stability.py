@@ -339,11 +339,11 @@ def certified_feedback(
     x : array_like, shape (n,)
         Uniform grid (the operator's).
     learned : callable
-        ``beta -> k_hat``, for example a :class:`~nobackstep_tutorial.LearnedOperator`.
+        ``beta -> k_hat``, for example a :class:`~nobackstep_tutorial.pretrained.LearnedOperator`.
     min_rate : float
         Passed to :func:`certify`.
     method : str
-        Solver method of the fallback (:func:`~nobackstep_tutorial.solve_kernel`).
+        Solver method of the fallback (:func:`~nobackstep_tutorial.kernels.solve_kernel`).
 
     Returns
     -------
