@@ -6,6 +6,7 @@ parts:
     numbered: true
     chapters:
       - file: book/01_kernel
+      - file: book/03_deeponet
   - caption: Reference
     chapters:
       - file: book/bibliography

@@ -259,8 +259,9 @@ class KernelDeepONet(nn.Module):
     """The learned kernel operator ``beta -> k`` on a fixed grid.
 
     The network reads ``beta`` on the full training grid, keeps the values at ``sensors``
-    evenly spaced points, standardizes them with the training set's mean and standard
-    deviation at each sensor, and passes them to a :class:`DeepONet`. Its trunk is either a
+    evenly spaced points, centres them with the training set's mean at each sensor, divides
+    them by the training set's spread (see ``input_scale_floor``), and passes them to a
+    :class:`DeepONet`. Its trunk is either a
     network that reads the location mapped to ``[-1, 1]`` (``trunk="network"``, the
     classical DeepONet) or the first ``latent`` principal components of the (scaled)
     training kernels (``trunk="pod"``, the POD-DeepONet). The output is scaled in one of
@@ -307,7 +308,7 @@ class KernelDeepONet(nn.Module):
     init : {"torch", "xavier", "kaiming"}
         Weight initialization.
     normalize_input : bool
-        Standardize the sensor values (else pass them raw).
+        Centre and scale the sensor values (else pass them raw).
     input_scale_floor : float
         Lower bound of each sensor's scale, relative to the largest one. Where the training
         inputs hardly vary (every Chebyshev coefficient equals its amplitude at ``x = 1``),
