@@ -33,6 +33,7 @@ from .simulate import (
     Trajectory,
     _upwind_interpolation,
     check_time_step,
+    select_controller,
 )
 
 
@@ -156,11 +157,7 @@ def simulate_pide(
     boundary = np.zeros(grid.size) if g is None else check_values(g, grid, "g")
     if boundary.ndim != 1:
         raise ValueError(f"g must be one-dimensional, got shape {boundary.shape}")
-    if kernel is not None and controller is not None:
-        raise ValueError("give either kernel or controller, not both")
-    if controller is not None and not callable(controller):
-        raise ValueError("controller must be callable as controller(t, u) -> float")
-    control = pide_kernel_controller(kernel, grid) if kernel is not None else controller
+    control = select_controller(kernel, controller, grid, pide_kernel_controller)
     dt, steps = check_time_step(dt, h, t_end)
 
     source = source_matrix(coefficient, boundary, h)

@@ -146,13 +146,26 @@ def kernel_controller(kernel: ArrayLike, x: ArrayLike) -> Controller:
     return control
 
 
-def _select_controller(
-    kernel: ArrayLike | None, controller: Controller | None, x: FloatArray
+def select_controller(
+    kernel: ArrayLike | None,
+    controller: Controller | None,
+    x: FloatArray,
+    make_kernel_controller: Callable[[ArrayLike, FloatArray], Controller] = kernel_controller,
 ) -> Controller | None:
+    """The feedback a simulator uses: from a kernel, a callable, or none (open loop).
+
+    Shared by :func:`simulate` and the PIDE simulator, which passes its own
+    ``make_kernel_controller``.
+
+    Raises
+    ------
+    ValueError
+        If both a kernel and a controller are given, or the controller is not callable.
+    """
     if kernel is not None and controller is not None:
         raise ValueError("give either kernel or controller, not both")
     if kernel is not None:
-        return kernel_controller(kernel, x)
+        return make_kernel_controller(kernel, x)
     if controller is not None and not callable(controller):
         raise ValueError("controller must be callable as controller(t, u) -> float")
     return controller
@@ -205,7 +218,7 @@ def simulate(
     state = check_values(u0, grid, "u0").copy()
     if beta.ndim != 1 or state.ndim != 1:
         raise ValueError("simulate takes one beta and one initial state, both of shape (n,)")
-    control = _select_controller(kernel, controller, grid)
+    control = select_controller(kernel, controller, grid)
     dt, steps = check_time_step(dt, h, t_end)
     if dt * beta[0] / 2 >= 1:
         raise ValueError(
