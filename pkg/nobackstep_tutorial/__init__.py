@@ -14,14 +14,20 @@ from .bounds import (
     overshoot,
     residual_bound,
 )
+from .datasets import KernelDataset, kernel_dataset
 from .kernels import backstepping_control, series_terms, solve_kernel
+from .operators import DeepONet, KernelDeepONet
 from .plants import chebyshev_beta, pide_f
 from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
+from .training import relative_l2, train_network
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DeepONet",
+    "KernelDataset",
+    "KernelDeepONet",
     "LearnedOperator",
     "OutOfDistributionWarning",
     "Trajectory",
@@ -32,13 +38,16 @@ __all__ = [
     "epsilon_star",
     "feedback_epsilon_star",
     "kernel_controller",
+    "kernel_dataset",
     "kernel_sup_bound",
     "lipschitz_constant",
     "load_pretrained",
     "overshoot",
     "pide_f",
+    "relative_l2",
     "residual_bound",
     "series_terms",
     "simulate",
     "solve_kernel",
+    "train_network",
 ]
