@@ -20,10 +20,12 @@ from .bounds import (
     residual_bound,
     sharp_epsilon,
 )
+from .datasets import KernelDataset, kernel_dataset
 from .feedback import feedback_law
 from .kernels import backstepping_control, series_terms, solve_kernel
 from .margin import StabilityMargin, stability_margin, zero_frequency_margin
 from .observer import OutletObserver
+from .operators import DeepONet, KernelDeepONet
 from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from .pide_simulate import pide_kernel_controller, simulate_pide
 from .plants import chebyshev_beta, pide_f, random_smooth_functions
@@ -45,12 +47,16 @@ from .stability import (
     lyapunov_functional,
     target_state,
 )
+from .training import relative_l2, train_network
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Certificate",
     "CertifiedFeedback",
+    "DeepONet",
+    "KernelDataset",
+    "KernelDeepONet",
     "LearnedOperator",
     "OutOfDistributionWarning",
     "OutletObserver",
@@ -76,6 +82,7 @@ __all__ = [
     "inverse_kernel",
     "inverse_kernel_bound",
     "kernel_controller",
+    "kernel_dataset",
     "kernel_residual",
     "kernel_sup_bound",
     "lipschitz_constant",
@@ -89,6 +96,7 @@ __all__ = [
     "pide_kernel_controller",
     "pide_kernel_gradient",
     "random_smooth_functions",
+    "relative_l2",
     "residual_bound",
     "richardson_pide_kernel",
     "series_terms",
@@ -100,5 +108,6 @@ __all__ = [
     "solve_pide_kernel",
     "stability_margin",
     "target_state",
+    "train_network",
     "zero_frequency_margin",
 ]
