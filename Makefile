@@ -17,8 +17,12 @@ MATHJAX_PARTS := tex-chtml.js input output/chtml a11y ui sre
 # apt-get needs root; use sudo when not already root.
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_INSTALL := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q
+# The benchmark scripts (in benchmarks/) that the appendix reads, and the longer ones behind
+# the training comparisons of Chapters 3, 5 and 6.
+BENCHMARKS := bench_kernels.py bench_pide.py bench_operators.py bench_training.py
+TRAINING_BENCHMARKS := bench_deeponet.py bench_feedback.py compare_pide_operators.py
 
-.PHONY: install mathjax browser book test lab chapter-times benchmarks clean
+.PHONY: install mathjax browser book test lab chapter-times benchmarks benchmarks-all clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -64,9 +68,13 @@ lab: $(STAMP)
 chapter-times: $(STAMP)
 	$(BIN)/python benchmarks/chapter_times.py
 
-## Every benchmark script: prints its table and rewrites benchmarks/results/*.json.
+## The appendix's benchmarks (about 15 minutes): print tables, rewrite benchmarks/results/*.json.
 benchmarks: $(STAMP)
-	cd benchmarks && for script in bench_kernels.py bench_pide.py bench_feedback.py bench_operators.py; do \
+	cd benchmarks && for script in $(BENCHMARKS); do ../$(BIN)/python $$script || exit 1; done
+
+## Also the chapters' training comparisons (about an hour more on two cores).
+benchmarks-all: $(STAMP)
+	cd benchmarks && for script in $(BENCHMARKS) $(TRAINING_BENCHMARKS); do \
 		../$(BIN)/python $$script || exit 1; done
 
 clean:

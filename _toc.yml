@@ -11,6 +11,9 @@ parts:
       - file: book/04_stability
       - file: book/05_feedback
       - file: book/06_pide
+  - caption: Appendix
+    chapters:
+      - file: book/appendix_benchmarks
   - caption: Reference
     chapters:
       - file: book/running

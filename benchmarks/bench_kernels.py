@@ -8,7 +8,8 @@ read.
 
 Solvers compared:
 
-* ``rectangle (Python loops)``: the first-order rule as the paper's published code runs it;
+* ``rectangle (Python loops)``: the first-order rule as the paper's published code runs it
+  (:func:`nobackstep_tutorial.published.rectangle_kernel_loops`);
 * ``trapezoid (row recursion)``: the second-order rule solved row by row with NumPy, the
   straightforward O(n^2) implementation;
 * ``trapezoid``, ``richardson``, ``rectangle``: the package's power-series solvers.
@@ -22,18 +23,7 @@ import numpy as np
 from timing import median_seconds, print_table, write_results
 
 from nobackstep_tutorial import chebyshev_beta, simulate, solve_kernel
-
-
-def published_rectangle_loop(beta: np.ndarray, dx: float) -> np.ndarray:
-    """The first-order rule in plain Python loops, as the paper's published code runs it."""
-    n = beta.size
-    kernel = np.zeros(n)
-    for i in range(n):
-        total = 0.0
-        for j in range(i):
-            total += beta[i - j] * kernel[j]
-        kernel[i] = -beta[i] + dx * total
-    return kernel
+from nobackstep_tutorial.published import rectangle_kernel_loops
 
 
 def trapezoid_row_recursion(beta: np.ndarray, dx: float) -> np.ndarray:
@@ -70,7 +60,7 @@ SOLVERS = {
     "richardson": lambda beta, x: solve_kernel(beta, x, "richardson"),
     "rectangle": lambda beta, x: solve_kernel(beta, x, "rectangle"),
     "trapezoid (row recursion)": lambda beta, x: trapezoid_row_recursion(beta, x[1]),
-    "rectangle (Python loops)": lambda beta, x: published_rectangle_loop(beta, x[1]),
+    "rectangle (Python loops)": lambda beta, x: rectangle_kernel_loops(beta, x[1]),
 }
 LARGEST_N = {"trapezoid (row recursion)": 4001, "rectangle (Python loops)": 2001}
 

@@ -5,7 +5,15 @@ operator shipped in ``data/`` it times the network and the numerical solver on t
 inputs (median of repeats after a warm-up), reports each one's error against an accurate
 reference on those inputs, and the training time and test error from the metadata. On a
 machine with a CUDA GPU the network is also timed there, with ``torch.cuda.synchronize()``
-before the clock is read. Results go to ``benchmarks/results/operators.json``.
+before the clock is read. Torch runs on one thread: on a small shared CPU, two threads make
+these small networks several times slower.
+
+It also measures the kernel solver at matched accuracy: ``beta`` sampled on a coarser grid of
+``m`` points (the network reads it at 101 sensors), solved there and interpolated to the
+operator's grid by a cubic spline, for a batch of a thousand plants. Together with the
+network's point this gives a work-precision diagram.
+
+Results go to ``benchmarks/results/operators.json`` and ``operators_coarse.json``.
 """
 
 from __future__ import annotations
@@ -15,9 +23,16 @@ import warnings
 
 import numpy as np
 import torch
+from scipy.interpolate import CubicSpline
 from timing import median_seconds, print_table, write_results
 
-from nobackstep_tutorial import backstepping_control, chebyshev_beta, load_pretrained, solve_kernel
+from nobackstep_tutorial import (
+    backstepping_control,
+    chebyshev_beta,
+    load_pretrained,
+    pide_f,
+    solve_kernel,
+)
 from nobackstep_tutorial.pretrained import default_data_dir
 
 
@@ -50,26 +65,49 @@ def network_timings(operator, inputs: list[np.ndarray], repeats: int) -> dict[st
     return timings
 
 
+def _finer(x: np.ndarray) -> np.ndarray:
+    return np.linspace(0.0, 1.0, 2 * x.size - 1)
+
+
 def kernel_inputs(name: str, x: np.ndarray, batch: int, rng: np.random.Generator):
-    """Inputs from each operator's training distribution and their accurate outputs."""
-    if name == "beta_to_k":
-        beta = chebyshev_beta(x, rng.uniform(2, 10, batch))
-        return [beta], solve_kernel(beta, x, "richardson"), lambda: solve_kernel(beta, x)
-    if name == "feedback_law":
-        beta = chebyshev_beta(x, rng.uniform(2, 6, batch))
+    """Inputs from an operator's training distribution, a reference output and two solvers.
+
+    The reference is the most accurate solver of the book on a twice finer grid, sampled
+    back (fourth order in 1-D, sixth order for the PIDE); the solvers are the second-order
+    one and the extrapolated one on the operator's own grid.
+    """
+    if name in ("beta_to_k", "feedback_law"):
+        gamma = rng.uniform(2, 10 if name == "beta_to_k" else 6, batch)
+        beta, fine = chebyshev_beta(x, gamma), chebyshev_beta(_finer(x), gamma)
+        reference = solve_kernel(fine, _finer(x), "richardson")[..., ::2]
+        solvers = {m: (lambda m=m: solve_kernel(beta, x, m)) for m in ("trapezoid", "richardson")}
+        if name == "beta_to_k":
+            return [beta], reference, solvers
         phase = rng.uniform(0, 2 * np.pi, (batch, 1))
         state = rng.uniform(-1, 1, (batch, 1)) * np.sin(
             np.pi * rng.integers(1, 5, (batch, 1)) * x + phase
         )
-        exact = backstepping_control(solve_kernel(beta, x, "richardson"), state, x)
-        return [beta, state], exact, lambda: backstepping_control(solve_kernel(beta, x), state, x)
-    from nobackstep_tutorial import pide_f, solve_pide_kernel
+        controls = {
+            m: (lambda m=m: backstepping_control(solve_kernel(beta, x, m), state, x))
+            for m in solvers
+        }
+        return [beta, state], backstepping_control(reference, state, x), controls
+    from nobackstep_tutorial.pide import richardson_pide_kernel, solve_pide_kernel
+    from nobackstep_tutorial.pide_operators import AMPLITUDE, GAMMA_RANGE, accurate_pide_kernels
 
-    gamma1, gamma2 = rng.uniform(3, 6, batch), rng.uniform(3, 6, batch)
-    f = pide_f(x, gamma1, gamma2)
-    fine = np.linspace(0, 1, 2 * x.size - 1)
-    reference = solve_pide_kernel(pide_f(fine, gamma1, gamma2), fine)[..., ::2, ::2]
-    return [f], reference, lambda: solve_pide_kernel(f, x)
+    gamma1, gamma2 = rng.uniform(*GAMMA_RANGE, batch), rng.uniform(*GAMMA_RANGE, batch)
+    f, f_fine = pide_f(x, gamma1, gamma2, AMPLITUDE), pide_f(_finer(x), gamma1, gamma2, AMPLITUDE)
+    reference = accurate_pide_kernels(gamma1, gamma2, x.size)
+    return (
+        [f],
+        reference,
+        {
+            "trapezoid": lambda: solve_pide_kernel(f, x),
+            "richardson": lambda: richardson_pide_kernel(
+                solve_pide_kernel(f, x), solve_pide_kernel(f_fine, _finer(x))
+            ),
+        },
+    )
 
 
 def _batched(values) -> np.ndarray:
@@ -82,38 +120,70 @@ def operator_rows(quick: bool) -> list[dict]:
         if not (default_data_dir() / f"{name}.json").exists():
             continue
         operator = load_pretrained(name)
-        for batch in (1, 1000 if not quick else 20):
+        batches = (1, 20) if quick else (1, 1000)
+        for batch in batches:
             rng = np.random.default_rng(2024)
-            inputs, reference, numerical = kernel_inputs(name, operator.x, batch, rng)
+            inputs, reference, solvers = kernel_inputs(name, operator.x, batch, rng)
             with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+                warnings.simplefilter("error")
                 learned = operator(*inputs)
                 timings = network_timings(operator, inputs, 3 if quick else 11)
-            solver_seconds = median_seconds(numerical, 3 if quick else 11)
-            rows.append(
-                {
-                    "operator": name,
-                    "batch": batch,
-                    "n": operator.x.size,
-                    "network_cpu_s": timings["cpu"],
-                    "network_gpu_s": timings.get("gpu"),
-                    "solver_s": solver_seconds,
-                    "speedup_cpu": solver_seconds / timings["cpu"],
-                    "network_error": relative_l2(_batched(learned), _batched(reference)),
-                    "solver_error": relative_l2(_batched(numerical()), _batched(reference)),
-                    "train_seconds": operator.metadata["train_seconds"],
-                    "test_rel_l2": operator.metadata["test_rel_l2"],
-                    "parameters": operator.metadata["parameters"],
-                }
+            row = {
+                "operator": name,
+                "batch": batch,
+                "n": operator.x.size,
+                "network_cpu_s": timings["cpu"],
+                "network_gpu_s": timings.get("gpu"),
+                "network_error": relative_l2(_batched(learned), _batched(reference)),
+            }
+            for method, solve in solvers.items():
+                row[f"{method}_s"] = median_seconds(solve, 3 if quick else 11)
+                row[f"{method}_error"] = relative_l2(_batched(solve()), _batched(reference))
+            row["speedup_cpu"] = row["trapezoid_s"] / timings["cpu"]
+            row.update(
+                train_seconds=operator.metadata["train_seconds"],
+                test_rel_l2=operator.metadata["test_rel_l2"],
+                parameters=operator.metadata["parameters"],
             )
+            rows.append(row)
+    return rows
+
+
+def coarse_solver_rows(quick: bool) -> list[dict]:
+    """The trapezoid solver on ``m`` points, interpolated to the 1001-point grid, batch 1000."""
+    x = np.linspace(0.0, 1.0, 1001)
+    batch = 20 if quick else 1000
+    gamma = np.random.default_rng(2024).uniform(2, 10, batch)
+    reference = solve_kernel(chebyshev_beta(x, gamma), x, "richardson")
+    rows = []
+    for m in (11, 26, 51, 101, 201, 501, 1001):
+        coarse = np.linspace(0.0, 1.0, m)
+        beta = chebyshev_beta(coarse, gamma)
+
+        def solve_and_interpolate(beta: np.ndarray = beta, coarse: np.ndarray = coarse):
+            return CubicSpline(coarse, solve_kernel(beta, coarse), axis=1)(x)
+
+        rows.append(
+            {
+                "task": "trapezoid on m points + cubic spline",
+                "m": m,
+                "batch": batch,
+                "seconds": median_seconds(solve_and_interpolate, 3 if quick else 11),
+                "error": relative_l2(solve_and_interpolate(), reference),
+            }
+        )
     return rows
 
 
 def main(quick: bool) -> None:
+    torch.set_num_threads(1)
     rows = operator_rows(quick)
     if rows:
         print_table(rows)
     print("written to", write_results("operators", rows, quick))
+    coarse = coarse_solver_rows(quick)
+    print_table(coarse)
+    print("written to", write_results("operators_coarse", coarse, quick))
 
 
 if __name__ == "__main__":

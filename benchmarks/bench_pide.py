@@ -22,24 +22,9 @@ from nobackstep_tutorial import (
     simulate_pide,
     solve_pide_kernel,
 )
+from nobackstep_tutorial.published import pide_kernel_loops
 
 GAMMAS = (6.0, 6.0)
-
-
-def published_loops(f: np.ndarray, dx: float) -> np.ndarray:
-    """The published code's nested loops (f with a zero diagonal, g = 0), transcribed."""
-    n = f.shape[0]
-    kappa = np.zeros((n, n))
-    f2 = f.T
-    for i in range(n):
-        for j in range(n):
-            kernel = 0.0
-            if i - j > 0 and j != 0:
-                kernel -= np.sum(np.diagonal(f, offset=j - i)[0:j]) * dx
-                for k in range(j):
-                    kernel += np.sum(f2[k][k : k + i - j] * kappa[i - j + k][k : k + i - j]) * dx**2
-            kappa[i][j] = kernel
-    return kappa
 
 
 def reference_kernel(n_fine: int) -> np.ndarray:
@@ -100,14 +85,14 @@ def main(quick: bool) -> None:
     loop_n = 31 if quick else 101
     xl = np.linspace(0, 1, loop_n)
     fl = np.tril(pide_f(xl, *GAMMAS), -1)
-    loops = published_loops(fl, xl[1])
+    loops = pide_kernel_loops(fl, xl[1])
     agreement = float(np.abs(loops - solve_pide_kernel(fl, xl, method="rectangle")).max())
     rows.append(
         {
             "task": "kernel (published nested loops)",
             "n": loop_n,
             "batch": 1,
-            "seconds": median_seconds(lambda: published_loops(fl, xl[1]), 1, warmup=0),
+            "seconds": median_seconds(lambda: pide_kernel_loops(fl, xl[1]), 1, warmup=0),
             "error": agreement,
             "error_of": "max |loops - rectangle method|",
             "load": os.getloadavg()[0],

@@ -1,9 +1,9 @@
 """How long each chapter takes to execute: ``python benchmarks/chapter_times.py [PAGE ...]``.
 
-Runs every numbered chapter of ``_toc.yml`` (or only the pages named, e.g. ``book/01_kernel``)
-top to bottom in a fresh Jupyter kernel, as ``make book`` does, and records its wall-clock
-time with the load average of the machine before and after, in
-``benchmarks/results/chapter_times.json``. Entries of chapters not run this time are kept,
+Runs every chapter of ``_toc.yml``, the numbered ones and the appendix (or only the pages
+named, e.g. ``book/01_kernel``), top to bottom in a fresh Jupyter kernel, as ``make book``
+does, and records its wall-clock time with the load average of the machine before and after,
+in ``benchmarks/results/chapter_times.json``. Entries of chapters not run this time are kept,
 so a new chapter is added with ``python benchmarks/chapter_times.py book/0N_name``. The page
 ``book/running.md`` shows the table; a chapter missing from the file shows as not measured.
 
@@ -30,10 +30,18 @@ ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT = 1800
 
 
-def numbered_chapters() -> list[str]:
-    """The pages of the numbered parts of ``_toc.yml``, in order, e.g. ``book/01_kernel``."""
+def book_chapters() -> list[str]:
+    """The chapters of ``_toc.yml`` in order (all parts but the reference pages).
+
+    For example ``book/01_kernel``, ..., ``book/appendix_benchmarks``.
+    """
     toc = yaml.safe_load((ROOT / "_toc.yml").read_text())
-    return [c["file"] for part in toc["parts"] if part.get("numbered") for c in part["chapters"]]
+    return [
+        chapter["file"]
+        for part in toc["parts"]
+        if part.get("caption") != "Reference"
+        for chapter in part["chapters"]
+    ]
 
 
 def execute(page: str) -> float:
@@ -68,11 +76,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("pages", nargs="*", help="pages to run (default: every chapter)")
     parser.add_argument("--quick", action="store_true", help="write chapter_times.quick.json")
     args = parser.parse_args(argv)
-    chapters = numbered_chapters()
+    chapters = book_chapters()
     pages = args.pages or chapters
     unknown = [p for p in pages if p not in chapters]
     if unknown:
-        sys.exit(f"not numbered chapters of _toc.yml: {', '.join(unknown)}")
+        sys.exit(f"not chapters of _toc.yml: {', '.join(unknown)}")
     path = RESULTS / ("chapter_times.quick.json" if args.quick else "chapter_times.json")
     record = json.loads(path.read_text()) if path.exists() else {"chapters": {}}
     for page in pages:

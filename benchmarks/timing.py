@@ -44,6 +44,7 @@ def machine() -> dict[str, str]:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "date": date.today().isoformat(),
+        "load average": " ".join(f"{v:.2f}" for v in os.getloadavg()),
     }
 
 

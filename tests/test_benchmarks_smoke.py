@@ -1,4 +1,8 @@
-"""The benchmark scripts stay runnable (their timings are never asserted here)."""
+"""The benchmark scripts stay runnable (their timings are never asserted here).
+
+Each script runs with ``--quick`` (tiny sizes and budgets), which writes
+``benchmarks/results/NAME.quick.json`` and never the files the book reads.
+"""
 
 from __future__ import annotations
 
@@ -7,33 +11,81 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def test_kernel_benchmark_quick_run() -> None:
+def run_quick(script: str, *arguments: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    """Run ``benchmarks/<script> --quick *arguments`` and check that it succeeded."""
     result = subprocess.run(
-        [sys.executable, "bench_kernels.py", "--quick"],
+        [sys.executable, script, "--quick", *arguments],
         cwd=BENCHMARKS,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=timeout,
     )
-    assert result.returncode == 0, result.stderr
-    assert "kernel, trapezoid" in result.stdout
-    rows = json.loads((BENCHMARKS / "results" / "kernels.quick.json").read_text())["rows"]
-    assert all(row["seconds"] > 0 for row in rows)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+def quick_record(name: str) -> dict:
+    """The ``--quick`` results file ``name.quick.json``."""
+    return json.loads((BENCHMARKS / "results" / f"{name}.quick.json").read_text())
+
+
+def test_kernel_benchmark_quick_run() -> None:
+    assert "kernel, trapezoid" in run_quick("bench_kernels.py").stdout
+    assert all(row["seconds"] > 0 for row in quick_record("kernels")["rows"])
+
+
+@pytest.mark.parametrize(
+    ("script", "name"), [("bench_pide.py", "pide"), ("compare_pide_operators.py", "pide_operators")]
+)
+def test_pide_benchmarks_quick_run(script: str, name: str) -> None:
+    run_quick(script)
+    assert all(row["seconds"] > 0 for row in quick_record(name)["rows"])
+
+
+def test_operator_benchmark_quick_run() -> None:
+    run_quick("bench_operators.py")
+    rows = quick_record("operators")["rows"]
+    assert {row["operator"] for row in rows} == {"beta_to_k", "feedback_law", "f_to_k"}
+    for row in rows:
+        assert row["network_cpu_s"] > 0 and row["trapezoid_s"] > 0 and row["richardson_s"] > 0
+        assert row["richardson_error"] < row["trapezoid_error"]
+    coarse = quick_record("operators_coarse")["rows"]
+    errors = [row["error"] for row in sorted(coarse, key=lambda row: row["m"])]
+    assert errors == sorted(errors, reverse=True)  # finer grids, smaller errors
+
+
+def test_training_benchmark_quick_run() -> None:
+    run_quick("bench_training.py")
+    record = quick_record("training")
+    assert {row["operator"] for row in record["rows"]} == {"beta_to_k", "feedback_law", "f_to_k"}
+    assert all(row["label_seconds"] > 0 for row in record["rows"])
+    assert "load average" in record["machine"]
+
+
+def test_deeponet_benchmark_quick_run() -> None:
+    run_quick("bench_deeponet.py", timeout=600)
+    ablation = quick_record("deeponet_ablation")
+    labels = [row["change"] for row in ablation["rows"]]
+    assert labels[0].startswith("paper network") and "full budget: the shipped recipe" in labels
+    assert all(row["test_rel_l2"] > 0 for row in ablation["rows"])
+    assert all(row["seconds"] > 0 for row in quick_record("deeponet_speed")["rows"])
+
+
+def test_feedback_benchmark_quick_run() -> None:
+    result = run_quick("bench_feedback.py", "--learner", "composition-k", "--data", "paper")
+    assert "composition-k" in result.stdout
+    rows = quick_record("feedback")["rows"]
+    assert rows[0]["epochs"] == 1 and set(rows[0]["test"]) >= {"smooth", "trajectories"}
 
 
 def test_chapter_times_quick_run() -> None:
-    result = subprocess.run(
-        [sys.executable, "chapter_times.py", "--quick", "book/01_kernel"],
-        cwd=BENCHMARKS,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
-    record = json.loads((BENCHMARKS / "results" / "chapter_times.quick.json").read_text())
+    run_quick("chapter_times.py", "book/01_kernel", timeout=600)
+    record = quick_record("chapter_times")
     entry = record["chapters"]["book/01_kernel"]
     assert entry["seconds"] > 0 and len(entry["load_before"]) == 3
     assert record["machine"]["cores"]
@@ -48,37 +100,3 @@ def test_chapter_times_refuses_unknown_pages() -> None:
         timeout=60,
     )
     assert result.returncode != 0 and "book/nonexistent" in result.stderr
-
-
-def test_pide_benchmarks_quick_run() -> None:
-    for script, name in (
-        ("bench_pide.py", "pide"),
-        ("compare_pide_operators.py", "pide_operators"),
-    ):
-        result = subprocess.run(
-            [sys.executable, script, "--quick"],
-            cwd=BENCHMARKS,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert result.returncode == 0, result.stderr
-        rows = json.loads((BENCHMARKS / "results" / f"{name}.quick.json").read_text())["rows"]
-        assert all(row["seconds"] > 0 for row in rows)
-
-
-def test_deeponet_benchmark_quick_run() -> None:
-    result = subprocess.run(
-        [sys.executable, "bench_deeponet.py", "--quick"],
-        cwd=BENCHMARKS,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode == 0, result.stderr
-    ablation = json.loads((BENCHMARKS / "results" / "deeponet_ablation.quick.json").read_text())
-    labels = [row["change"] for row in ablation["rows"]]
-    assert labels[0].startswith("paper network") and "full budget: the shipped recipe" in labels
-    assert all(row["test_rel_l2"] > 0 for row in ablation["rows"])
-    speed = json.loads((BENCHMARKS / "results" / "deeponet_speed.quick.json").read_text())
-    assert all(row["seconds"] > 0 for row in speed["rows"])

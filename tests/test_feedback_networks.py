@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from helpers import save_small
 
 from nobackstep_tutorial import OutOfDistributionWarning, load_pretrained
 from nobackstep_tutorial.feedback import quadrature_weights
@@ -22,20 +23,7 @@ from nobackstep_tutorial.feedback_networks import (
     interpolation_matrix,
     predict,
 )
-from nobackstep_tutorial.pretrained import save_pretrained
 from nobackstep_tutorial.train import TRAINERS
-
-METADATA = {
-    "train_seconds": 0.0,
-    "parameters": 0,
-    "train_rel_l2": 0.0,
-    "test_rel_l2": 0.0,
-    "config": {},
-    "seed": 0,
-    "torch_version": torch.__version__,
-    "device": "cpu",
-    "state_bound": 15.0,
-}
 
 
 def test_paper_network_has_the_published_parameter_count() -> None:
@@ -124,15 +112,7 @@ def test_kernel_supervision_fits_the_kernels() -> None:
 def test_feedback_operator_round_trip_and_state_bound_warning(tmp_path) -> None:
     torch.manual_seed(0)
     network = KernelQuadratureFeedback(n=11)
-    save_pretrained(
-        "fb",
-        network,
-        kind="feedback",
-        x=np.linspace(0, 1, 11),
-        bound=6.0,
-        metadata=METADATA,
-        data_dir=tmp_path,
-    )
+    save_small(tmp_path, "fb", network, "feedback", 11, state_bound=15.0)
     record = json.loads((tmp_path / "fb.json").read_text())
     assert record["architecture"] == "kernel-quadrature-feedback"
     operator = load_pretrained("fb", tmp_path)
@@ -238,3 +218,12 @@ def test_shipped_feedback_law_composes_the_kernel_operator(tmp_path) -> None:
     with torch.no_grad():
         kernel = law.network.kernel(torch.as_tensor(beta, dtype=torch.float32)).double().numpy()
     assert np.allclose(kernel, kernel_op(fine)[:, ::10], rtol=1e-5, atol=1e-5)
+
+
+def test_shipped_feedback_law_is_built_from_the_shipped_kernel_operator() -> None:
+    # data/feedback_law.* must be regenerated whenever data/beta_to_k.* is retrained.
+    law, kernel_op = load_pretrained("feedback_law"), load_pretrained("beta_to_k")
+    assert law.metadata["config"]["kernel_operator_sha256"] == kernel_op.metadata["weights_sha256"]
+    assert law.metadata["train_seconds"] == kernel_op.metadata["train_seconds"]
+    inner = law.network.kernel_net.state_dict()
+    assert all(torch.equal(v, inner[k]) for k, v in kernel_op.network.state_dict().items())

@@ -7,6 +7,7 @@ import pytest
 
 from nobackstep_tutorial import backstepping_control, chebyshev_beta, solve_kernel
 from nobackstep_tutorial.kernels import series_reciprocal
+from nobackstep_tutorial.published import rectangle_kernel_loops
 
 # (beta, exact kernel) pairs from the Laplace-domain formula k = L^{-1}{B / (B - 1)}
 CLOSED_FORMS = {
@@ -80,6 +81,7 @@ def test_rectangle_matches_published_loop() -> None:
     for i in range(n):
         loop[i] = -beta[i] + x[1] * sum(beta[i - j] * loop[j] for j in range(i))
     assert np.max(np.abs(solve_kernel(beta, x, "rectangle") - loop)) < 1e-11
+    assert np.max(np.abs(rectangle_kernel_loops(beta, x[1]) - loop)) < 1e-12
 
 
 def test_series_reciprocal_inverts_power_series() -> None:

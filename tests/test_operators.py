@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from helpers import save_small
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -24,19 +25,8 @@ from nobackstep_tutorial.pretrained import (
     ARCHITECTURES,
     count_parameters,
     load_pretrained,
-    save_pretrained,
 )
 
-METADATA = {
-    "train_seconds": 0.0,
-    "parameters": 0,
-    "train_rel_l2": 0.0,
-    "test_rel_l2": 0.0,
-    "config": {},
-    "seed": 0,
-    "torch_version": torch.__version__,
-    "device": "cpu",
-}
 SMALL = {
     "grid_points": 41,
     "sensors": 11,
@@ -206,15 +196,7 @@ def saved_kernel_operator(tmp_path):
     beta, kernel = small_data()
     net = KernelDeepONet(**SMALL)
     net.fit_normalization(beta, kernel)
-    save_pretrained(
-        "k",
-        net,
-        kind="kernel",
-        x=np.linspace(0, 1, 41),
-        bound=6.0,
-        metadata=METADATA,
-        data_dir=tmp_path,
-    )
+    save_small(tmp_path, "k", net, "kernel", 41)
     return tmp_path, net, beta
 
 

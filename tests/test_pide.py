@@ -14,6 +14,7 @@ from nobackstep_tutorial.pide import (
     pide_kernel_gradient,
     richardson_pide_kernel,
 )
+from nobackstep_tutorial.published import pide_kernel_loops
 
 
 def kernel_on(n: int, method: str = "trapezoid", gammas=(6.0, 5.3), zero_diagonal=False):
@@ -90,26 +91,10 @@ def test_published_zero_diagonal_does_not_converge_on_the_diagonal(reference) ->
     assert np.all(np.diag(kernel_on(26, "rectangle", zero_diagonal=True)) == 0.0)
 
 
-def published_loops(f: np.ndarray, dx: float) -> np.ndarray:
-    """The published code's nested loops (f with a zero diagonal, g = 0), transcribed."""
-    n = f.shape[0]
-    kappa = np.zeros((n, n))
-    f2 = f.T
-    for i in range(n):
-        for j in range(n):
-            kernel = 0.0
-            if i - j > 0 and j != 0:
-                kernel -= np.sum(np.diagonal(f, offset=j - i)[0:j]) * dx
-                for k in range(j):
-                    kernel += np.sum(f2[k][k : k + i - j] * kappa[i - j + k][k : k + i - j]) * dx**2
-            kappa[i][j] = kernel
-    return kappa
-
-
 def test_rectangle_method_is_the_published_scheme() -> None:
     x = np.linspace(0, 1, 21)
     f = np.tril(pide_f(x, 4.2, 5.5), -1)
-    assert np.allclose(solve_pide_kernel(f, x, method="rectangle"), published_loops(f, x[1]))
+    assert np.allclose(solve_pide_kernel(f, x, method="rectangle"), pide_kernel_loops(f, x[1]))
 
 
 def test_batch_matches_single_solves() -> None:

@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from helpers import save_small
 
 from nobackstep_tutorial.pretrained import (
     LearnedOperator,
@@ -16,17 +17,6 @@ from nobackstep_tutorial.pretrained import (
     register_architecture,
     save_pretrained,
 )
-
-METADATA = {
-    "train_seconds": 0.0,
-    "parameters": 0,
-    "train_rel_l2": 0.0,
-    "test_rel_l2": 0.0,
-    "config": {},
-    "seed": 0,
-    "torch_version": torch.__version__,
-    "device": "cpu",
-}
 
 
 @register_architecture("test-linear")
@@ -53,15 +43,7 @@ class LinearFeedback(torch.nn.Module):
 def saved(tmp_path):
     torch.manual_seed(0)
     network = LinearKernel(n=11)
-    save_pretrained(
-        "op",
-        network,
-        kind="kernel",
-        x=np.linspace(0, 1, 11),
-        bound=6.0,
-        metadata=METADATA,
-        data_dir=tmp_path,
-    )
+    save_small(tmp_path, "op", network, "kernel", 11)
     return tmp_path, network
 
 

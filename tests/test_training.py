@@ -15,6 +15,7 @@ from nobackstep_tutorial.train import TRAINERS
 from nobackstep_tutorial.training import (
     BETA_TO_K_DATA,
     KernelLoss,
+    TrainingHistory,
     fit_kernel_operator,
     kernel_errors,
     relative_l2,
@@ -168,6 +169,18 @@ def test_fit_kernel_operator_learns_a_tiny_problem() -> None:
     errors = kernel_errors(model, test)
     assert errors.shape == (10,)
     assert history.eval_loss[-1] == pytest.approx(errors.mean(), rel=1e-3)
+    assert history.eval_epochs == [10, 20, 31]
+    assert np.all(np.diff(history.eval_seconds) > 0)
+    assert history.eval_seconds[-1] == pytest.approx(history.seconds)
+
+
+def test_seconds_to_reach_reads_the_first_crossing() -> None:
+    history = TrainingHistory(
+        eval_epochs=[5, 10, 15], eval_loss=[0.3, 0.08, 0.1], eval_seconds=[1.0, 2.0, 3.0]
+    )
+    assert history.seconds_to_reach(0.1) == 2.0
+    assert history.seconds_to_reach(0.3) == 1.0
+    assert history.seconds_to_reach(0.01) is None
 
 
 def test_beta_to_k_is_a_registered_trainer() -> None:

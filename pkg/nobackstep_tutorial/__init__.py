@@ -1,8 +1,15 @@
 """Companion package of the book *Neural operators for PDE backstepping*.
 
 The public API (see ``API.md`` of the project) is re-exported here: plants, kernel solvers,
-simulators, the paper's bounds and the learned operators.
+simulators, the paper's bounds and the learned operators. The names that need torch (the
+learned operators, their data sets and training) are imported from their modules on first
+use, so ``import nobackstep_tutorial`` and the NumPy parts of the package load without torch.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 from .bounds import (
     attraction_radius,
@@ -20,16 +27,13 @@ from .bounds import (
     residual_bound,
     sharp_epsilon,
 )
-from .datasets import KernelDataset, kernel_dataset
 from .feedback import feedback_law
 from .kernels import backstepping_control, series_terms, solve_kernel
 from .margin import StabilityMargin, stability_margin, zero_frequency_margin
 from .observer import OutletObserver
-from .operators import DeepONet, KernelDeepONet
 from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from .pide_simulate import pide_kernel_controller, simulate_pide
 from .plants import chebyshev_beta, pide_f, random_smooth_functions
-from .pretrained import LearnedOperator, OutOfDistributionWarning, load_pretrained
 from .simulate import Trajectory, kernel_controller, simulate
 from .spectrum import Spectrum, closed_loop_spectrum, small_gain_abscissa
 from .stability import (
@@ -47,9 +51,21 @@ from .stability import (
     lyapunov_functional,
     target_state,
 )
-from .training import relative_l2, train_network
 
 __version__ = "0.1.0"
+
+# Names that need torch -> the module that defines them (imported on first access).
+_LAZY: dict[str, str] = {
+    "KernelDataset": "datasets",
+    "kernel_dataset": "datasets",
+    "DeepONet": "operators",
+    "KernelDeepONet": "operators",
+    "LearnedOperator": "pretrained",
+    "OutOfDistributionWarning": "pretrained",
+    "load_pretrained": "pretrained",
+    "relative_l2": "training",
+    "train_network": "training",
+}
 
 __all__ = [
     "Certificate",
@@ -111,3 +127,16 @@ __all__ = [
     "train_network",
     "zero_frequency_margin",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a torch-based public name from its module on first access (PEP 562)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

@@ -196,6 +196,39 @@ def monomial_exponents(dimension: int, degree: int) -> list[tuple[int, ...]]:
     ]
 
 
+def monomial_steps(exponents: list[tuple[int, ...]]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """How to build the monomials of :func:`monomial_exponents` degree by degree.
+
+    For every degree ``d >= 2``, the pair ``(parents, variables)`` says that the ``i``-th
+    monomial of degree ``d`` is the ``parents[i]``-th monomial of degree ``d - 1`` times the
+    coordinate ``variables[i]``.
+
+    Raises
+    ------
+    ValueError
+        If ``exponents`` is not ordered by degree, with every degree-1 monomial in order and
+        every monomial's prefix among those of the previous degree.
+    """
+    if not exponents:
+        return []
+    by_degree: dict[int, list[tuple[int, ...]]] = {}
+    for combo in exponents:
+        by_degree.setdefault(len(combo), []).append(combo)
+    ordered = [combo for d in sorted(by_degree) for combo in by_degree[d]]
+    dimension = len(by_degree.get(1, []))
+    if ordered != list(exponents) or by_degree.get(1) != [(i,) for i in range(dimension)]:
+        raise ValueError("exponents must be ordered by degree, starting with (0,), (1,), ...")
+    steps = []
+    for d in sorted(by_degree)[1:]:
+        previous = {combo: i for i, combo in enumerate(by_degree.get(d - 1, []))}
+        if any(combo[:-1] not in previous for combo in by_degree[d]):
+            raise ValueError(f"a monomial of degree {d} has no prefix among degree {d - 1}")
+        parents = torch.tensor([previous[combo[:-1]] for combo in by_degree[d]])
+        variables = torch.tensor([combo[-1] for combo in by_degree[d]])
+        steps.append((parents, variables))
+    return steps
+
+
 def principal_components(snapshots: np.ndarray, modes: int) -> np.ndarray:
     """Leading ``modes`` principal directions (modes, size) of centred snapshots (samples, size).
 
@@ -290,6 +323,7 @@ class PcaPodNet(PodDecoder):
         self.register_buffer("input_basis", torch.zeros(input_modes, size, dtype=torch_dtype))
         self.register_buffer("input_scale", torch.ones(input_modes, dtype=torch_dtype))
         self.exponents = monomial_exponents(input_modes, degree)
+        self._monomial_steps = monomial_steps(self.exponents)
         self.polynomial = (
             nn.Linear(len(self.exponents), output_modes, dtype=torch_dtype) if degree else None
         )
@@ -305,9 +339,15 @@ class PcaPodNet(PodDecoder):
         return ((self.triangle(f) - self.input_mean) @ self.input_basis.T) / self.input_scale
 
     def monomials(self, a: torch.Tensor) -> torch.Tensor:
-        """All monomials of degree 1 .. ``degree`` of the coordinates (batch, features)."""
-        columns = [a[:, list(combo)].prod(dim=1) for combo in self.exponents]
-        return torch.stack(columns, dim=1)
+        """All monomials of degree 1 .. ``degree`` of the coordinates (batch, features).
+
+        In the order of ``self.exponents``, one vectorized product per degree (see
+        :func:`monomial_steps`).
+        """
+        blocks = [a]
+        for parents, variables in self._monomial_steps:
+            blocks.append(blocks[-1][:, parents] * a[:, variables])
+        return torch.cat(blocks, dim=1)
 
     def branch(self, a: torch.Tensor) -> torch.Tensor:
         """Normalized POD coefficients from the coordinates."""

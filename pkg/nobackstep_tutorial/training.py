@@ -71,6 +71,8 @@ class TrainingHistory:
         Learning rate at the end of each epoch.
     eval_epochs, eval_loss : list
         Epochs (counted from 1; L-BFGS rounds continue the count) and values of ``eval_fn``.
+    eval_seconds : list of float
+        Training time (evaluations excluded) when each evaluation was made.
     lbfgs_loss : list of float
         Full-batch loss after each round of L-BFGS iterations.
     adam_seconds, lbfgs_seconds : float
@@ -81,6 +83,7 @@ class TrainingHistory:
     learning_rate: list[float] = field(default_factory=list)
     eval_epochs: list[int] = field(default_factory=list)
     eval_loss: list[float] = field(default_factory=list)
+    eval_seconds: list[float] = field(default_factory=list)
     lbfgs_loss: list[float] = field(default_factory=list)
     adam_seconds: float = 0.0
     lbfgs_seconds: float = 0.0
@@ -89,6 +92,25 @@ class TrainingHistory:
     def seconds(self) -> float:
         """Total training time."""
         return self.adam_seconds + self.lbfgs_seconds
+
+    def seconds_to_reach(self, level: float) -> float | None:
+        """Training time at the first evaluation whose value is at most ``level``.
+
+        Parameters
+        ----------
+        level : float
+            Target value of ``eval_fn`` (e.g. a test error).
+
+        Returns
+        -------
+        float or None
+            Seconds of training (evaluations excluded), or ``None`` if no evaluation reached
+            ``level``. The resolution is the evaluation period.
+        """
+        for seconds, value in zip(self.eval_seconds, self.eval_loss, strict=True):
+            if value <= level:
+                return seconds
+        return None
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serializable copy."""
@@ -281,6 +303,7 @@ def _train(
         with torch.no_grad():
             history.eval_loss.append(float(eval_fn(model)))
         history.eval_epochs.append(epoch)
+        history.eval_seconds.append(history.seconds)
         model.train()
 
     model.train()
