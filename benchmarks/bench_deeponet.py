@@ -15,10 +15,11 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from contextlib import nullcontext
 
 import numpy as np
 import torch
-from timing import median_seconds, print_table, write_results
+from timing import busy_core, median_seconds, print_table, write_results
 
 from nobackstep_tutorial import chebyshev_beta, solve_kernel
 from nobackstep_tutorial.pretrained import count_parameters
@@ -100,6 +101,8 @@ def ablation_rows(epochs: int) -> list[tuple[str, dict, dict]]:
         ("variant: whitened sensors (8 principal components)", {"input_components": 8}, {}),
         ("variant: learn the remainder k + beta", {"learn_remainder": True}, {}),
         ("variant: two torch threads", {}, {"threads": 2}),
+        ("variant: one thread, one core busy with other work", {}, {"busy_core": True}),
+        ("variant: two torch threads, one core busy", {}, {"threads": 2, "busy_core": True}),
     )
     for label, network_changes, training_changes in variants:
         rows.append(
@@ -137,10 +140,12 @@ def run_ablation(quick: bool) -> list[dict]:
         training = {"seed": 0, "stratified": False, "threads": 1, **training}
         if quick:
             training["lbfgs_rounds"] = min(training["lbfgs_rounds"], 1)
+        busy = training.pop("busy_core", False)
         load = os.getloadavg()[0]
-        model, history = fit_kernel_operator(
-            train, test, network=network, progress=not quick, **training
-        )
+        with busy_core() if busy else nullcontext():
+            model, history = fit_kernel_operator(
+                train, test, network=network, progress=not quick, **training
+            )
         errors = kernel_errors(model, test)
         rows.append(
             {
@@ -153,6 +158,7 @@ def run_ablation(quick: bool) -> list[dict]:
                 "loadavg": round(load, 2),
                 "network": network,
                 "training": training,
+                "busy_core": busy,
             }
         )
         print(f"{rows[-1]['test_rel_l2']:.2e}  {rows[-1]['seconds']:7.1f} s  {label}", flush=True)
@@ -171,12 +177,13 @@ def run_speed(quick: bool) -> list[dict]:
     reference = solve_kernel(betas, x, "richardson")
     rows = []
 
-    def record(label: str, kernels: np.ndarray, work, threads: int) -> None:
+    def record(label: str, kernels: np.ndarray, work, threads: int, busy: bool = False) -> None:
         previous = torch.get_num_threads()
         torch.set_num_threads(threads)
         try:
             load = os.getloadavg()[0]
-            seconds = median_seconds(work, repeats if len(kernels) > 1 else 5 * repeats)
+            with busy_core() if busy else nullcontext():
+                seconds = median_seconds(work, repeats if len(kernels) > 1 else 5 * repeats)
             result = work()
         finally:
             torch.set_num_threads(previous)
@@ -190,6 +197,7 @@ def run_speed(quick: bool) -> list[dict]:
                 "seconds": seconds,
                 "mean_rel_l2_vs_richardson": float(np.mean(error)),
                 "torch_threads": threads,
+                "busy_core": busy,
                 "loadavg": round(load, 2),
             }
         )
@@ -197,6 +205,9 @@ def run_speed(quick: bool) -> list[dict]:
     one = betas[:1]
     for threads in (1, 2):
         record(f"DeepONet, batched, {threads} thread(s)", betas, lambda: operator(betas), threads)
+    for threads in (1, 2):
+        label = f"DeepONet, batched, {threads} thread(s), one core busy"
+        record(label, betas, lambda: operator(betas), threads, busy=True)
     record("solver, trapezoid (2nd order), batched", betas, lambda: solve_kernel(betas, x), 1)
     record(
         "solver, richardson (4th order), batched",

@@ -6,8 +6,11 @@ import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import date
 from pathlib import Path
 
@@ -26,6 +29,22 @@ def median_seconds(work: Callable[[], object], repeats: int = 7, warmup: int = 1
         work()
         samples.append(time.perf_counter() - start)
     return statistics.median(samples)
+
+
+@contextmanager
+def busy_core() -> Iterator[None]:
+    """Keep one core busy with another process (a Python busy loop) while the block runs.
+
+    This reproduces, in a controlled way, a machine that other work shares: on a small CPU
+    the threads of a parallel computation then wait for the one whose core is taken.
+    """
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)  # let it start spinning
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
 
 
 def machine() -> dict[str, str]:
