@@ -82,7 +82,12 @@ def kernel_operator_rows(quick: bool) -> tuple[list[dict], dict]:
             train, test, eval_every=1 if quick else 5, progress=False, **training
         )
         if not shipped:
-            shipped = {"model": model, "x": train.x, "history": history, "seconds": data_seconds}
+            shipped = {
+                "model": model,
+                "x": train.x,
+                "history": history,
+                "label_seconds": data_seconds,
+            }
         for target in (PAPER_TEST_ERROR["beta_to_k"], STRETCH):
             rows.append(
                 _row(
@@ -123,7 +128,7 @@ def feedback_law_rows(shipped: dict) -> list[dict]:
                 "kernel operator (shipped recipe) + trapezoid integral",
                 target,
                 total if error <= target else None,
-                shipped["seconds"],
+                shipped["label_seconds"],
                 error,
             )
         )

@@ -196,6 +196,25 @@ def monomial_exponents(dimension: int, degree: int) -> list[tuple[int, ...]]:
     ]
 
 
+def fit_principal_coordinates(
+    values: np.ndarray, mean: torch.Tensor, basis: torch.Tensor, scale: torch.Tensor
+) -> np.ndarray:
+    """Fit a PCA basis to ``values`` (samples, size), store it, return scaled coordinates.
+
+    The buffers ``mean`` (size,), ``basis`` (modes, size) and ``scale`` (modes,) are filled
+    in place with the sample mean, the leading ``modes`` principal directions and the
+    standard deviation of each coordinate; the result is ``(values - mean) @ basis.T / scale``.
+    """
+    centre = values.mean(axis=0)
+    directions = principal_components(values - centre, basis.shape[0])
+    coordinates = (values - centre) @ directions.T
+    spread = coordinates.std(axis=0)
+    mean.copy_(torch.as_tensor(centre))
+    basis.copy_(torch.as_tensor(directions))
+    scale.copy_(torch.as_tensor(spread))
+    return coordinates / spread
+
+
 def monomial_steps(exponents: list[tuple[int, ...]]) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """How to build the monomials of :func:`monomial_exponents` degree by degree.
 
@@ -272,14 +291,9 @@ class PodDecoder(nn.Module):
     def set_output_basis(self, kernels: np.ndarray) -> np.ndarray:
         """Fit the POD basis to training kernels; return their normalized coefficients."""
         values = kernels[:, np.asarray(self.rows), np.asarray(self.cols)]
-        mean = values.mean(axis=0)
-        basis = principal_components(values - mean, self.output_basis.shape[0])
-        coefficients = (values - mean) @ basis.T
-        scale = coefficients.std(axis=0)
-        self.output_mean.copy_(torch.as_tensor(mean))
-        self.output_basis.copy_(torch.as_tensor(basis))
-        self.output_scale.copy_(torch.as_tensor(scale))
-        return coefficients / scale
+        return fit_principal_coordinates(
+            values, self.output_mean, self.output_basis, self.output_scale
+        )
 
 
 @register_architecture("pca-pod-net")
@@ -374,14 +388,9 @@ class PcaPodNet(PodDecoder):
     def fit_inputs(self, inputs: np.ndarray) -> np.ndarray:
         """Fit the PCA basis to training inputs; return their normalized coordinates."""
         values = inputs[:, np.asarray(self.rows), np.asarray(self.cols)]
-        mean = values.mean(axis=0)
-        basis = principal_components(values - mean, self.input_basis.shape[0])
-        coordinates = (values - mean) @ basis.T
-        scale = coordinates.std(axis=0)
-        self.input_mean.copy_(torch.as_tensor(mean))
-        self.input_basis.copy_(torch.as_tensor(basis))
-        self.input_scale.copy_(torch.as_tensor(scale))
-        return coordinates / scale
+        return fit_principal_coordinates(
+            values, self.input_mean, self.input_basis, self.input_scale
+        )
 
 
 @register_architecture("subsampled-pod-net")
