@@ -11,6 +11,7 @@ the closed loop's characteristic function on it (:mod:`nobackstep_tutorial.spect
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,24 @@ from .grids import FloatArray
 from .validation import check_allocation
 
 ComplexArray = np.ndarray
+
+# Below this abs(z) the hats' closed forms lose digits to cancellation; their Taylor series to
+# z^4 is then exact to about 1e-13.
+_SERIES_RADIUS = 1e-2
+
+
+def _series_near_zero(
+    z: ArrayLike,
+    coefficients: tuple[float, ...],
+    closed_form: Callable[[np.ndarray], np.ndarray],
+) -> ComplexArray:
+    """The series ``sum_j coefficients[j] z^j`` near zero, ``closed_form(z)`` elsewhere."""
+    z = np.asarray(z, dtype=np.complex128)
+    out = np.empty_like(z)
+    small = np.abs(z) < _SERIES_RADIUS
+    out[small] = np.polynomial.polynomial.polyval(z[small], coefficients)
+    out[~small] = closed_form(z[~small])
+    return out
 
 
 def hat_left(z: ArrayLike) -> ComplexArray:
@@ -39,14 +58,11 @@ def hat_left(z: ArrayLike) -> ComplexArray:
     -------
     ndarray of complex, shape of ``z``
     """
-    z = np.asarray(z, dtype=np.complex128)
-    out = np.empty_like(z)
-    small = np.abs(z) < 1e-2
-    zs = z[small]
-    out[small] = 0.5 - zs / 6 + zs**2 / 24 - zs**3 / 120 + zs**4 / 720
-    zl = z[~small]
-    out[~small] = (zl + np.expm1(-zl)) / zl**2
-    return out
+    return _series_near_zero(
+        z,
+        (0.5, -1 / 6, 1 / 24, -1 / 120, 1 / 720),
+        lambda zl: (zl + np.expm1(-zl)) / zl**2,
+    )
 
 
 def hat_right(z: ArrayLike) -> ComplexArray:
@@ -64,14 +80,11 @@ def hat_right(z: ArrayLike) -> ComplexArray:
     -------
     ndarray of complex, shape of ``z``
     """
-    z = np.asarray(z, dtype=np.complex128)
-    out = np.empty_like(z)
-    small = np.abs(z) < 1e-2
-    zs = z[small]
-    out[small] = 0.5 - zs / 3 + zs**2 / 8 - zs**3 / 30 + zs**4 / 144
-    zl = z[~small]
-    out[~small] = (1.0 - np.exp(-zl) * (1.0 + zl)) / zl**2
-    return out
+    return _series_near_zero(
+        z,
+        (0.5, -1 / 3, 1 / 8, -1 / 30, 1 / 144),
+        lambda zl: (1.0 - np.exp(-zl) * (1.0 + zl)) / zl**2,
+    )
 
 
 def hat_center(z: ArrayLike) -> ComplexArray:
