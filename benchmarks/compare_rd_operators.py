@@ -23,7 +23,7 @@ from nobackstep_tutorial.learning import lambda_to_k as lk
 def main(quick: bool) -> None:
     torch.set_num_threads(1)
     if quick:
-        data = lk.make_lambda_data(n_train=60, n_test=10, n_held_out=10, n=21)
+        data = lk.make_lambda_data(n_train=60, n_test=10, n_held_out=10, n=41)
     else:
         data = lk.make_lambda_data()
     rows = []
@@ -41,11 +41,15 @@ def main(quick: bool) -> None:
                 "test": record["test"]["mean"],
                 "held_out": record["held_out"]["mean"],
                 "held_out_max": record["held_out"]["max"],
+                "held_out_families": record["held_out"]["families"],
+                "base_held_out": record["base_held_out"]["mean"],
+                "base_held_out_max": record["base_held_out"]["max"],
                 "load": record["load"][0],
                 "config": lk.DESIGNS[name],
             }
         )
-    print_table([{k: v for k, v in row.items() if k != "config"} for row in rows])
+    skip = ("config", "held_out_families")
+    print_table([{k: v for k, v in row.items() if k not in skip} for row in rows])
     print("written to", write_results("rd_operator_designs", rows, quick))
 
 

@@ -74,15 +74,15 @@ def test_reaction_diffusion_benchmark_quick_run() -> None:
 def test_reaction_diffusion_operator_benchmark_quick_run() -> None:
     run_quick("bench_rd_operator.py")
     rows = {(row["task"], row["batch"]): row for row in quick_record("rd_operator")["rows"]}
-    assert set(rows) == {
-        ("solver (box scheme)", 1),
-        ("network", 1),
-        ("network + check", 1),
-        ("solver (box scheme)", 50),
-        ("network", 50),
-    }
-    assert all(row["seconds"] > 0 and 0 < row["error"] < 0.1 for row in rows.values())
+    coarse = [f"solver on {m} points, interpolated" for m in (51, 26, 21, 11)]
+    tasks = ("solver (box scheme)", "network", "network + check", "check alone (rd_certify)")
+    assert set(rows) == {(task, b) for task in (*tasks, *coarse) for b in (1, 50)}
+    assert all(row["seconds"] > 0 for row in rows.values())
+    assert all(0 < row["error"] < 0.1 for row in rows.values() if row["error"] is not None)
     assert rows[("network", 50)]["speedup_vs_solver"] > 0
+    # the coarser the solve, the larger its error
+    errors = [rows[(task, 50)]["error"] for task in coarse]
+    assert errors == sorted(errors)
 
 
 def test_reaction_diffusion_design_comparison_quick_run() -> None:

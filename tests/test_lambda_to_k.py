@@ -11,6 +11,7 @@ import torch
 from nobackstep_tutorial import (
     load_pretrained,
     rd_certificate,
+    rd_coarse_remainder,
     rd_kernel_dataset,
     rd_kernel_first_term,
     solve_rd_kernel,
@@ -72,6 +73,30 @@ def test_training_learns_the_remainder(tiny_data) -> None:
     assert errors.mean() < 0.7 * first.mean(), (errors.mean(), first.mean())
     plain = trained(tiny_data, remainder=False, steps=20)
     assert lk.predict(plain, tiny_data.lam).shape == (40, N, N)
+
+
+def test_the_coarse_correction_design_keeps_the_edges_and_beats_its_guess(tiny_data) -> None:
+    torch.manual_seed(0)
+    network = LambdaPodNet(n=N, output_modes=8, hidden=[32, 32], guess_stride=4)
+    lk.train_design(network, tiny_data, adam_steps=300, batch_size=20, progress=False)
+    out = lk.predict(network, tiny_data.lam)
+    first = rd_kernel_first_term(tiny_data.lam, X)
+    assert np.abs(out[:, :, 0]).max() < 1e-12 and np.all(np.triu(out, 1) == 0.0)
+    diagonal = np.diagonal(out - first, axis1=1, axis2=2)
+    assert np.abs(diagonal).max() < 1e-12 * np.abs(first).max()
+    guess = first + rd_coarse_remainder(tiny_data.lam, X, 4)
+    rows, cols = np.tril_indices(N)
+    with torch.no_grad():
+        base = network.base(torch.as_tensor(tiny_data.lam)).numpy()
+    assert np.abs(base - guess[:, rows, cols]).max() < 1e-12
+    errors = triangle_relative_l2(out, tiny_data.kernel)
+    guess_errors = triangle_relative_l2(guess, tiny_data.kernel)
+    assert errors.mean() < 0.7 * guess_errors.mean(), (errors.mean(), guess_errors.mean())
+    assert lk.base_errors(network, tiny_data)["mean"] == pytest.approx(guess_errors.mean())
+    with pytest.raises(ValueError, match="needs remainder"):
+        LambdaPodNet(n=N, output_modes=4, hidden=[8], remainder=False, guess_stride=4)
+    with pytest.raises(ValueError, match="must divide"):
+        LambdaPodNet(n=N, output_modes=4, hidden=[8], guess_stride=3)
 
 
 def test_bad_arguments_raise(tiny_data) -> None:
@@ -158,13 +183,18 @@ def test_shipped_operator_meets_its_targets() -> None:
     op = load_pretrained("lambda_to_k")
     meta = op.metadata
     assert op.kind == "rd-kernel" and op.x.size == lk.GRID_POINTS and op.bound == 25.0
-    assert meta["parameters"] <= 5_000_000 and meta["train_seconds"] <= 300
-    # the 1e-2 target holds on the training mixture; the held-out families miss it (2.6e-2)
-    assert meta["test_rel_l2"] <= 1e-2 and meta["held_out_rel_l2"] <= 3e-2
-    assert meta["label_error"] * 10 <= meta["held_out_rel_l2"]
+    assert meta["parameters"] <= 5_000_000 and meta["train_seconds"] <= 600
+    # the 1e-2 target holds on the training mixture and on every held-out family (2.7e-4)
+    assert meta["test_rel_l2"] <= 1e-3 and meta["held_out_rel_l2"] <= 1e-3
+    assert set(meta["held_out_families"]) == {"bump", "fourier", "ramp"}
+    assert all(v["mean"] <= 1e-3 for v in meta["held_out_families"].values())
+    assert meta["held_out_max_rel_l2"] <= 1e-2
+    assert meta["held_out_rel_l2"] < meta["guess_held_out_rel_l2"]  # it improves its guess
+    assert meta["label_error"] * 100 <= meta["held_out_rel_l2"]
+    assert op.network.guess_stride == 5
     lam = np.full(op.x.size, 14.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         kernel = op(lam)
     exact = solve_rd_kernel(lam, op.x)
-    assert triangle_relative_l2(kernel, exact) < 1e-2
+    assert triangle_relative_l2(kernel, exact) < 1e-3

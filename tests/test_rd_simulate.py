@@ -8,6 +8,7 @@ import pytest
 from nobackstep_tutorial import (
     RdObserver,
     rd_certificate,
+    rd_certify,
     rd_closed_loop_rate,
     rd_epsilon_star,
     rd_inverse_transform,
@@ -157,6 +158,33 @@ def test_a_kernel_within_the_required_accuracy_is_certified() -> None:
     assert result.certified
     assert result.perturbation_bound <= TARGET_RATE - rd_guaranteed_rate(eps, 14.0) + 0.01
     assert rd_epsilon_star(25.0) < rd_epsilon_star(14.0) < rd_epsilon_star(5.0)
+
+
+def test_batched_check_takes_the_certificate_s_decision() -> None:
+    x = np.linspace(0, 1, 41)
+    lam = np.stack([np.full(41, 14.0), 14.0 * np.cos(2.0 * np.arccos(x)), np.full(41, 20.0)])
+    kernel = solve_rd_kernel(lam, x)
+    # kernels scaled from exact to far off, and one with a wrong boundary column
+    factors = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 1.0)
+    cases = [(lam[i % 3], f * kernel[i % 3]) for i, f in enumerate(factors)]
+    cases[-1][1][:, 0] = 1e-3
+    lams = np.stack([c[0] for c in cases])
+    kernels = np.stack([c[1] for c in cases])
+    check = rd_certify(lams, kernels, x)
+    singles = [rd_certificate(a, k, x) for a, k in cases]
+    assert np.array_equal(check.certified, [c.certified for c in singles])
+    assert check.certified[0] and not check.certified.all()
+    exact_norms = np.array([c.perturbation for c in singles])
+    assert np.all(check.perturbation >= exact_norms * (1 - 1e-12))
+    assert np.allclose(check.perturbation[check.exact], exact_norms[check.exact], rtol=1e-10)
+    assert check.exact.any() and not check.exact.all()  # the Frobenius bound decides some
+    single = rd_certify(lam[0], kernel[0], x)
+    assert single.certified.shape == (1,) and single.certified[0]
+    with pytest.raises(ValueError, match="must match"):
+        rd_certify(lam[:2], kernel, x)
+    with pytest.raises(ValueError, match="at most 1001"):
+        big = np.linspace(0, 1, 1003)
+        rd_certify(np.zeros(1003), np.zeros((1003, 1003)), big)
 
 
 def test_certificate_needs_a_zero_boundary_column() -> None:

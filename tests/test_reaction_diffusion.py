@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nobackstep_tutorial import (
+    rd_coarse_remainder,
     rd_inverse_transform,
     rd_kernel_bound,
     rd_kernel_constant,
@@ -15,6 +16,7 @@ from nobackstep_tutorial import (
     rd_kernel_residual,
     rd_transform,
     solve_rd_kernel,
+    triangle_relative_l2,
 )
 from nobackstep_tutorial.reaction_diffusion import control_gain
 
@@ -159,6 +161,26 @@ def test_first_term_carries_the_boundary_conditions_and_the_linear_part() -> Non
     assert np.allclose(first[1], np.tril(-7.0 * ys), atol=1e-12)
 
 
+def test_coarse_remainder_keeps_the_edges_and_converges_at_second_order() -> None:
+    x = np.linspace(0, 1, 121)
+    lam = np.stack([oscillating(x), np.full(121, 14.0), 20.0 * np.exp(-((x - 0.4) ** 2) / 0.02)])
+    exact = solve_rd_kernel(lam, x, "richardson")
+    first = rd_kernel_first_term(lam, x)
+    # stride 1 is the box scheme itself, less k0
+    box_rest = np.tril(solve_rd_kernel(lam, x) - first, -1)
+    assert np.abs(rd_coarse_remainder(lam, x, 1) - box_rest).max() < 1e-12
+    errors = []
+    for stride in (3, 6, 12):
+        guess = rd_coarse_remainder(lam, x, stride)
+        assert np.all(guess[..., :, 0] == 0.0) and np.all(np.triu(guess) == 0.0)
+        errors.append(triangle_relative_l2(first + guess, exact))
+    orders = np.log2(np.array(errors[1:]) / np.array(errors[:-1]))
+    assert np.all(orders > 1.7), orders  # the coarse box scheme's second order
+    assert np.all(errors[0] < 2e-3)
+    # batched like single calls
+    assert np.allclose(rd_coarse_remainder(lam[1], x, 6), rd_coarse_remainder(lam, x, 6)[1])
+
+
 def test_residual_is_batched() -> None:
     x = np.linspace(0, 1, 31)
     lam = np.stack([oscillating(x), np.full(31, 5.0)])
@@ -190,6 +212,10 @@ def test_transform_and_its_inverse() -> None:
         (lambda x: rd_kernel_bound(-1.0, x), "non-negative"),
         (lambda x: rd_kernel_constant(np.ones((2, 2)), x), "one-dimensional"),
         (lambda x: rd_kernel_residual(np.ones((40, 40)), np.ones(41), x), "shape"),
+        (lambda x: rd_coarse_remainder(np.ones(41), x, 3), "must divide"),
+        (lambda x: rd_coarse_remainder(np.ones(41), x, 20), "at least 5"),
+        (lambda x: rd_coarse_remainder(np.ones(41), x, 0), "positive integer"),
+        (lambda x: rd_coarse_remainder(np.full(41, 2e3), x, 10), "too coarse"),
     ],
 )
 def test_bad_input_is_refused_with_a_message(call, message: str) -> None:

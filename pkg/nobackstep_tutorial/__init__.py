@@ -66,9 +66,17 @@ from .plants import chebyshev_beta, pide_f, random_smooth_functions
 from .rd_data import RdKernelData, rd_kernel_dataset, rd_lambda_samples
 from .rd_observer import RdObserver, rd_observer_gain, rd_observer_kernel
 from .rd_simulate import rd_kernel_controller, simulate_rd
-from .rd_stability import RdCertificate, rd_certificate, rd_closed_loop_rate, rd_epsilon_star
+from .rd_stability import (
+    RdCertificate,
+    RdCheck,
+    rd_certificate,
+    rd_certify,
+    rd_closed_loop_rate,
+    rd_epsilon_star,
+)
 from .reaction_diffusion import (
     RdResidual,
+    rd_coarse_remainder,
     rd_inverse_transform,
     rd_kernel_bound,
     rd_kernel_constant,
@@ -151,6 +159,7 @@ __all__ = [
     "PidePlantSample",
     "PlantSample",
     "RdCertificate",
+    "RdCheck",
     "RdKernelData",
     "RdObserver",
     "RdResidual",
@@ -211,7 +220,9 @@ __all__ = [
     "project_to_ball",
     "random_smooth_functions",
     "rd_certificate",
+    "rd_certify",
     "rd_closed_loop_rate",
+    "rd_coarse_remainder",
     "rd_epsilon_star",
     "rd_inverse_transform",
     "rd_kernel_bound",

@@ -17,7 +17,9 @@ exponential decay at the rate ``pi^2 - ||Delta||``, with the overshoot
 ``||(I - K_hat)^{-1}|| ||I - K_hat||``.
 
 :func:`rd_certificate` evaluates this on the grid (operator norms of the discretized
-operators in the trapezoid-weighted inner product); :func:`rd_epsilon_star` gives the a-priori
+operators in the trapezoid-weighted inner product); :func:`rd_certify` takes the same
+decision for a batch at a fraction of the cost (a Frobenius bound first, the exact norm only
+where the bound does not suffice); :func:`rd_epsilon_star` gives the a-priori
 accuracy that guarantees it for every ``lam`` with ``|lam| <= lam_bar``;
 :func:`rd_closed_loop_rate` computes the exact growth rate of the discretized closed loop for
 comparison.
@@ -44,6 +46,7 @@ from .reaction_diffusion import (
 
 TARGET_RATE = float(np.pi**2)  # decay rate of w_t = w_xx, w(0) = w(1) = 0
 MAX_CERTIFICATE_POINTS = 1001  # dense operator norms below
+CERTIFY_CHUNK = 16  # kernels per batched step of rd_certify (about 1.3 MB each at n = 101)
 
 
 @dataclass(frozen=True)
@@ -134,13 +137,9 @@ def rd_certificate(
     if values.ndim != 1 or k_hat.ndim != 2:
         raise ValueError("rd_certificate takes one lam (n,) and one kernel (n, n)")
     residual = rd_kernel_residual(k_hat, values, grid)
-    weights = trapezoid_weights(grid.size, h)
-    forward = np.eye(grid.size) - k_hat * _triangle_weights(grid.size, h)
+    perturbation_matrix, forward, weights = _weighted_perturbation(residual, k_hat, grid, h)
     # Lower triangular with diagonal 1 - h k(x, x) / 2: one triangular solve.
     inverse = solve_triangular(forward, np.eye(grid.size), lower=True)
-    perturbation_matrix = (
-        np.diag(residual.diagonal) + residual.interior * _triangle_weights(grid.size, h)
-    ) @ inverse
     perturbation = _weighted_norm(perturbation_matrix, weights)
     inverse_norm = _weighted_norm(inverse, weights)
     bound = float(residual.diagonal_sup + residual.interior_l2) * inverse_norm
@@ -162,6 +161,114 @@ def rd_certificate(
         forward_norm=_weighted_norm(forward, weights),
         boundary_residual=boundary,
     )
+
+
+@dataclass(frozen=True)
+class RdCheck:
+    """What :func:`rd_certify` decides for a batch of candidate kernels.
+
+    Attributes
+    ----------
+    certified : ndarray of bool, shape (batch,)
+        The decision of :func:`rd_certificate` for each kernel (certified decay rate > 0).
+    perturbation : ndarray, shape (batch,)
+        An upper bound on ``||Delta||``: the weighted Frobenius norm where that already lies
+        below the grid's ``pi^2``, the exact operator norm elsewhere.
+    exact : ndarray of bool, shape (batch,)
+        Where the exact operator norm was computed (the Frobenius bound did not suffice).
+    boundary_residual : ndarray, shape (batch,)
+        ``max |k_hat(x, 0)|``.
+    threshold : float
+        The grid's ``pi^2``, ``4 sin^2(pi h / 2) / h^2``.
+    """
+
+    certified: np.ndarray
+    perturbation: FloatArray
+    exact: np.ndarray
+    boundary_residual: FloatArray
+    threshold: float
+
+
+def _weighted_perturbation(
+    residual, k_hat: FloatArray, grid: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``Delta``, ``(I - K_hat)^{-1}`` and ``I - K_hat`` as matrices (batched), with weights.
+
+    ``Delta = (diag(delta0) + delta1 * W) (I - K_hat W)^{-1}``, obtained by one triangular
+    solve with ``Delta`` as unknown, ``(I - K_hat W)^T Delta^T = M^T`` (no inverse formed).
+    """
+    triangle = _triangle_weights(grid.size, h)
+    forward = np.eye(grid.size) - k_hat * triangle
+    source = residual.diagonal[..., :, None] * np.eye(grid.size) + residual.interior * triangle
+    transposed = solve_triangular(
+        np.swapaxes(forward, -1, -2), np.swapaxes(source, -1, -2), lower=False
+    )
+    return np.swapaxes(transposed, -1, -2), forward, trapezoid_weights(grid.size, h)
+
+
+def rd_certify(
+    lam: ArrayLike, kernel_hat: ArrayLike, x: ArrayLike, *, boundary_tolerance: float = 1e-10
+) -> RdCheck:
+    """:func:`rd_certificate`'s decision for a batch of kernels, at a fraction of its cost.
+
+    The certificate holds when ``||Delta|| < pi^2`` (the grid's value) and ``k_hat(x, 0)``
+    vanishes. The weighted Frobenius norm of ``Delta`` bounds its operator norm from above
+    and costs no eigenvalue problem; only for the kernels where that bound is not below
+    ``pi^2`` is the exact norm computed (a dense symmetric eigenvalue problem each), so the
+    decision is exactly :func:`rd_certificate`'s. The residual and the triangular solves are
+    batched.
+
+    Parameters
+    ----------
+    lam : array_like, shape (batch, n) or (n,)
+    kernel_hat : array_like, shape (batch, n, n) or (n, n)
+    x : array_like, shape (n,)
+        Uniform grid, 5 to 1001 points.
+    boundary_tolerance : float
+        As in :func:`rd_certificate`.
+
+    Returns
+    -------
+    RdCheck
+
+    Raises
+    ------
+    ValueError
+        For a bad grid, mismatched or non-finite arrays, or more than 1001 points.
+    """
+    grid, h = check_grid(x, min_points=MIN_POINTS)
+    if grid.size > MAX_CERTIFICATE_POINTS:
+        raise ValueError(
+            f"rd_certify uses dense matrices: at most {MAX_CERTIFICATE_POINTS} grid points, "
+            f"got {grid.size}"
+        )
+    values = np.atleast_2d(check_lambda(lam, grid))
+    k_hat = check_triangle(kernel_hat, grid, "kernel_hat")
+    k_hat = k_hat[None] if k_hat.ndim == 2 else k_hat
+    if values.ndim != 2 or k_hat.ndim != 3 or values.shape[0] != k_hat.shape[0]:
+        raise ValueError(
+            f"lam (batch, n) and kernel_hat (batch, n, n) must match, got {values.shape} "
+            f"and {k_hat.shape}"
+        )
+    threshold = float(4.0 * np.sin(0.5 * np.pi * h) ** 2 / h**2)
+    root = np.sqrt(trapezoid_weights(grid.size, h))
+    perturbation = np.empty(values.shape[0])
+    exact = np.zeros(values.shape[0], dtype=bool)
+    for first in range(0, values.shape[0], CERTIFY_CHUNK):  # chunks that stay in cache
+        rows = slice(first, first + CERTIFY_CHUNK)
+        residual = rd_kernel_residual(k_hat[rows], values[rows], grid)
+        delta = _weighted_perturbation(residual, k_hat[rows], grid, h)[0]
+        scaled = root[:, None] * delta / root[None, :]
+        bound = np.sqrt(np.sum(scaled**2, axis=(-2, -1)))
+        refine = bound >= threshold
+        if refine.any():
+            gram = np.swapaxes(scaled[refine], -1, -2) @ scaled[refine]
+            bound[refine] = np.sqrt(np.maximum(np.linalg.eigvalsh(gram)[..., -1], 0.0))
+        perturbation[rows], exact[rows] = bound, refine
+    boundary = np.max(np.abs(k_hat[..., :, 0]), axis=-1)
+    scale = np.maximum(np.max(np.abs(k_hat), axis=(-2, -1)), 1.0)
+    certified = (perturbation < threshold) & (boundary <= boundary_tolerance * scale)
+    return RdCheck(certified, perturbation, exact, boundary, threshold)
 
 
 def inverse_kernel_l2_bound(lam_bar: float, n: int = 401) -> float:

@@ -198,6 +198,73 @@ def rd_kernel_first_term(lam: ArrayLike, x: ArrayLike) -> FloatArray:
     return first
 
 
+def _prolongation(coarse: FloatArray, fine: FloatArray) -> FloatArray:
+    """The cubic-spline interpolation matrix (fine, coarse) from ``coarse`` to ``fine`` nodes."""
+    return CubicSpline(coarse, np.eye(coarse.size), axis=0)(fine)
+
+
+def rd_coarse_remainder(lam: ArrayLike, x: ArrayLike, stride: int) -> FloatArray:
+    """A cheap guess of ``k - k0``: the box scheme on every ``stride``-th point, interpolated.
+
+    The box scheme runs on the coarse grid ``x[::stride]`` with ``lam``'s cubic spline (from
+    all ``n`` samples) at the coarse cell centres and its exact antiderivative on the coarse
+    diagonal; the first term ``k0`` (:func:`rd_kernel_first_term`) is subtracted on the coarse
+    grid, and the remainder, which vanishes on both edges, is extended to the square by odd
+    reflection across the diagonal (``R(x, y) = -R(y, x)``: continuous with its first
+    derivatives) and interpolated to the fine grid by a tensor-product cubic spline. The
+    interpolant is odd as well, so it vanishes on the fine diagonal and, ``y = 0`` being a
+    node, on the fine edge ``y = 0``: ``k0 + rd_coarse_remainder`` keeps both boundary
+    conditions of (G) exactly. Its error is the coarse box scheme's, ``O(H^2 max|lam|^2)``.
+
+    Parameters
+    ----------
+    lam : array_like, shape (..., n)
+        Reaction coefficient on ``x`` (batched).
+    x : array_like, shape (n,)
+        Uniform grid.
+    stride : int
+        Coarsening factor: it must divide ``n - 1`` and leave at least 5 coarse points.
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        The remainder guess on the triangle, zero on both edges and above the diagonal.
+
+    Raises
+    ------
+    ValueError
+        For a bad grid, ``lam`` or stride, or a coarse grid too coarse for ``lam``.
+    """
+    grid, _ = check_grid(x, min_points=MIN_POINTS)
+    values = check_lambda(lam, grid)
+    if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
+        raise ValueError(f"stride must be a positive integer, got {stride!r}")
+    if (grid.size - 1) % stride or (grid.size - 1) // stride + 1 < MIN_POINTS:
+        raise ValueError(
+            f"stride {stride} must divide n - 1 = {grid.size - 1} and leave at least "
+            f"{MIN_POINTS} coarse points"
+        )
+    coarse = grid[::stride]
+    step = float(coarse[1])
+    largest = float(np.max(np.abs(values))) if values.size else 0.0
+    if step * step * largest / 16.0 > MAX_IMPLICIT_WEIGHT:
+        raise ValueError(
+            f"the coarse grid (stride {stride}) is too coarse for max|lam| = {largest:.3g}"
+        )
+    spline = CubicSpline(grid, values, axis=-1)
+    half = spline(0.5 * (coarse[1:] + coarse[:-1]))
+    diagonal = -0.5 * spline.antiderivative()(np.linspace(0.0, 1.0, 2 * coarse.size - 1))
+    kernel = _box_march(values[..., ::stride], half, diagonal, step)
+    i, j = np.tril_indices(coarse.size, -1)
+    remainder = np.zeros_like(kernel)
+    remainder[..., i, j] = kernel[..., i, j] - (diagonal[..., i + j] - diagonal[..., i - j])
+    odd = remainder - np.swapaxes(remainder, -1, -2)
+    weights = _prolongation(coarse, grid)
+    out = np.tril(weights @ odd @ weights.T, -1)
+    out[..., :, 0] = 0.0
+    return out
+
+
 def rd_kernel_constant(lam: ArrayLike, x: ArrayLike) -> FloatArray:
     """The closed-form kernel for constant ``lam``: ``k = -(lam y / 2) f(lam (x^2 - y^2) / 4)``.
 

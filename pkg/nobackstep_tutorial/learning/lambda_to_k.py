@@ -7,18 +7,23 @@ training mixture of constants, Chebyshev oscillations and smooth random series, 
 <= 25``; fourth-order labels whose error is measured by grid refinement), and the network is
 :class:`~nobackstep_tutorial.learning.pod_networks.LambdaPodNet`: an MLP branch on ``lam``'s
 sensor values and a POD trunk. ``DESIGNS`` lists the candidates Chapter 8 compares
-(``benchmarks/compare_rd_operators.py``): the POD basis fitted to the scaled remainder
-``(k - k0) / r^2`` (``k0`` the first successive approximation, linear in ``lam``, exact on
-both edges of the triangle; ``r`` the sup norm over the bound), the same network fitted to
-``k`` itself, and the remainder network whose branch reads 20 principal coordinates of the
-shape instead of its sensor values (smaller, but it extrapolates badly on shapes outside the
-training span). :func:`train_lambda_to_k` is ``python -m nobackstep_tutorial.train
-lambda_to_k``; it ships the first.
+(``benchmarks/compare_rd_operators.py``), all with the same branch, trunk size and schedule:
+the POD basis fitted to the scaled remainder ``(k - k0) / r^2`` (``k0`` the first successive
+approximation, linear in ``lam``, exact on both edges of the triangle; ``r`` the sup norm over
+the bound), and the same network correcting a coarse box-scheme solve on 21 or on 11 points
+(:func:`~nobackstep_tutorial.reaction_diffusion.rd_coarse_remainder`), fitted to
+``(k - k0 - G) / r^2``. The first meets 1e-2 on the training mixture but not on the held-out
+families (bumps, Fourier series, ramps), whose shapes lie outside the training span; the
+coarse solve does not depend on a training distribution, so its corrections hold there too.
+:func:`train_lambda_to_k` is ``python -m nobackstep_tutorial.train lambda_to_k``; it ships
+the 21-point design. (Two designs of an earlier comparison, the POD of ``k`` itself and a
+branch on 20 principal coordinates of the shape, did worse than the first and were dropped.)
 
 :func:`check_rd_kernels` is the operator's run-time check, called by
 :meth:`~nobackstep_tutorial.learning.pretrained.LearnedOperator.review`: the residual-based
-stability certificate (:func:`~nobackstep_tutorial.rd_stability.rd_certificate`) of every
-answer, a :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` for those it
+stability certificate of every answer (batched:
+:func:`~nobackstep_tutorial.rd_stability.rd_certify`), a
+:class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` for those it
 does not certify, and, with ``policy="fallback"``, the solver's kernel in their place.
 """
 
@@ -38,7 +43,7 @@ from torch import nn
 from ..grids import FloatArray
 from ..kernel_check import UntrustedKernelWarning
 from ..rd_data import RD_BOUND, RdKernelData, rd_kernel_dataset
-from ..rd_stability import rd_certificate
+from ..rd_stability import rd_certify
 from ..reaction_diffusion import solve_rd_kernel
 from .fit import TrainingHistory, train_network
 from .metrics import triangle_relative_l2
@@ -49,37 +54,22 @@ GRID_POINTS = 101
 N_TRAIN, N_TEST, N_HELD_OUT = 2000, 200, 200
 TRAIN_SEED, TEST_SEED, HELD_OUT_SEED = 14, 15, 16
 
-# The candidates of Chapter 8 and the one shipped.
+# The candidates of Chapter 8 and the one shipped: the same branch and trunk sizes, the same
+# schedule; they differ in what the POD part corrects (k0 alone, or k0 plus a coarse solve).
+_NETWORK = {"output_modes": 60, "stride": 2, "hidden": [256, 256, 256], "remainder": True}
+_TRAINING = {"adam_steps": 6000, "batch_size": 64, "learning_rate": 2e-3}
 DESIGNS: dict[str, dict[str, Any]] = {
-    "remainder POD, MLP branch": {
-        "network": {
-            "output_modes": 60,
-            "stride": 2,
-            "hidden": [256, 256, 256],
-            "remainder": True,
-        },
-        "training": {"adam_steps": 6000, "batch_size": 64, "learning_rate": 2e-3},
+    "first term + POD remainder": {"network": dict(_NETWORK), "training": dict(_TRAINING)},
+    "21-point solve + POD correction": {
+        "network": {**_NETWORK, "guess_stride": 5},
+        "training": dict(_TRAINING),
     },
-    "kernel POD, MLP branch": {
-        "network": {
-            "output_modes": 60,
-            "stride": 2,
-            "hidden": [256, 256, 256],
-            "remainder": False,
-        },
-        "training": {"adam_steps": 6000, "batch_size": 64, "learning_rate": 2e-3},
-    },
-    "remainder POD, MLP branch on 20 principal coordinates": {
-        "network": {
-            "output_modes": 60,
-            "input_modes": 20,
-            "hidden": [256, 256, 256],
-            "remainder": True,
-        },
-        "training": {"adam_steps": 6000, "batch_size": 64, "learning_rate": 2e-3},
+    "11-point solve + POD correction": {
+        "network": {**_NETWORK, "guess_stride": 10},
+        "training": dict(_TRAINING),
     },
 }
-SHIPPED_DESIGN = "remainder POD, MLP branch"
+SHIPPED_DESIGN = "21-point solve + POD correction"
 
 
 @dataclass(frozen=True)
@@ -192,9 +182,30 @@ def predict(network: nn.Module, lam: np.ndarray, batch: int = 500) -> FloatArray
     return np.concatenate(parts)
 
 
-def kernel_errors(network: nn.Module, data: RdKernelData) -> dict[str, float]:
-    """Mean and largest relative L2 error of the network's kernels on a data set."""
+def kernel_errors(network: nn.Module, data: RdKernelData) -> dict[str, Any]:
+    """Mean and largest relative L2 error of the network's kernels on a data set.
+
+    With ``"families"``: the mean and largest error of each family in the set.
+    """
     errors = triangle_relative_l2(predict(network, data.lam), data.kernel)
+    families = {
+        str(f): {
+            "mean": float(errors[data.families == f].mean()),
+            "max": float(errors[data.families == f].max()),
+        }
+        for f in np.unique(data.families)
+    }
+    return {"mean": float(errors.mean()), "max": float(errors.max()), "families": families}
+
+
+def base_errors(network: LambdaPodNet, data: RdKernelData) -> dict[str, float]:
+    """Mean and largest relative L2 error of what the network corrects (``k0`` or ``k0 + G``)."""
+    rows, cols = np.tril_indices(data.x.size)
+    with torch.no_grad():
+        values = network.base(torch.as_tensor(data.lam, dtype=network.output_basis.dtype))
+    base = np.zeros_like(data.kernel)
+    base[:, rows, cols] = values.double().numpy()
+    errors = triangle_relative_l2(base, data.kernel)
     return {"mean": float(errors.mean()), "max": float(errors.max())}
 
 
@@ -213,6 +224,7 @@ def run_design(name: str, data: LambdaKernelData, seed: int = 0) -> tuple[nn.Mod
         "train": kernel_errors(network, data.train),
         "test": kernel_errors(network, data.test),
         "held_out": kernel_errors(network, data.held_out),
+        "base_held_out": base_errors(network, data.held_out),
         "final_loss": float(history.epoch_loss[-1]) if history.epoch_loss else None,
         "load": list(os.getloadavg()),
     }
@@ -224,8 +236,10 @@ def check_rd_kernels(
     """The run-time check of a ``lam -> k`` operator's answers (batched).
 
     Every kernel ``kernels[b]`` is certified for its ``lam[b]`` by
+    :func:`~nobackstep_tutorial.rd_stability.rd_certify`, which takes the decision of
     :func:`~nobackstep_tutorial.rd_stability.rd_certificate` (residual-based: it needs no
-    exact kernel). For those not certified (no positive decay rate) a
+    exact kernel) batched, and with a Frobenius bound in place of an eigenvalue problem
+    wherever that bound suffices. For those not certified (no positive decay rate) a
     :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` names how many and
     the worst perturbation; with ``policy="fallback"`` their kernels are replaced by
     :func:`~nobackstep_tutorial.reaction_diffusion.solve_rd_kernel`'s; with
@@ -242,14 +256,14 @@ def check_rd_kernels(
     """
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
-    certificates = [rd_certificate(a, k, x) for a, k in zip(lam, kernels, strict=True)]
-    failed = np.flatnonzero([not c.certified for c in certificates])
+    decision = rd_certify(lam, kernels, x)
+    failed = np.flatnonzero(~decision.certified)
     if failed.size == 0:
         return kernels
-    worst = max(certificates[i].perturbation for i in failed)
+    worst = float(decision.perturbation[failed].max())
     action = "replaced by the solver's" if policy == "fallback" else "returned as they are"
     message = (
-        f"{name}: {failed.size} of {len(certificates)} kernel(s) fail the stability "
+        f"{name}: {failed.size} of {decision.certified.size} kernel(s) fail the stability "
         f"certificate (perturbation up to {worst:.3g}, the target's decay rate is "
         f"{np.pi**2:.3g})"
     )
@@ -276,6 +290,8 @@ def train_lambda_to_k(data_dir: Path | None = None) -> Path:
         "test_max_rel_l2": record["test"]["max"],
         "held_out_rel_l2": record["held_out"]["mean"],
         "held_out_max_rel_l2": record["held_out"]["max"],
+        "held_out_families": record["held_out"]["families"],
+        "guess_held_out_rel_l2": record["base_held_out"]["mean"],
         "label_error": data.label_error,
         "config": {"design": SHIPPED_DESIGN, **DESIGNS[SHIPPED_DESIGN]},
         "data": {

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..reaction_diffusion import rd_coarse_remainder
 from .networks import MLP, saveable
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -324,6 +325,16 @@ class LambdaPodNet(PodDecoder):
     sensor values ``s(x_i)`` (every ``stride``-th grid point), or on their first
     ``input_modes`` principal coordinates when ``input_modes > 0``, and on ``r``.
 
+    With ``guess_stride > 0`` the network corrects a cheap numerical guess instead of ``k0``
+    alone, the design of Chapter 3's ``beta_to_k``:
+
+        k_hat = k0(lam) + G(lam) + r^2 (mean + sum_m c_m(s, r) phi_m),
+
+    ``G`` the box scheme's remainder on every ``guess_stride``-th grid point, interpolated
+    (:func:`~nobackstep_tutorial.reaction_diffusion.rd_coarse_remainder`, zero on both
+    edges), and the basis fitted to ``(k - k0 - G) / r^2``: the network learns only what the
+    coarse solve misses, ``O(H^2 r^2)``.
+
     With ``remainder=False`` the basis is fitted to ``k`` itself and the branch reads
     ``lam(x_i) / input_scale``: the plain POD-DeepONet, for comparison.
 
@@ -341,6 +352,8 @@ class LambdaPodNet(PodDecoder):
         Principal coordinates of the sensor values the branch reads (0: the values).
     remainder : bool
         Learn ``(k - k0) / r^2`` (True) or ``k`` (False).
+    guess_stride : int
+        Coarsening factor of the numerical guess ``G`` (0: none; needs ``remainder``).
     activation : {"tanh", "silu", "gelu", "relu"}
     dtype : {"float32", "float64"}
     """
@@ -354,13 +367,19 @@ class LambdaPodNet(PodDecoder):
         stride: int = 1,
         input_modes: int = 0,
         remainder: bool = True,
+        guess_stride: int = 0,
         activation: str = "tanh",
         dtype: str = "float64",
     ) -> None:
         torch_dtype = DTYPES[dtype]
         super().__init__(n, output_modes, torch_dtype)
+        if guess_stride:
+            if not remainder:
+                raise ValueError("guess_stride needs remainder=True")
+            rd_coarse_remainder(np.zeros(n), np.linspace(0.0, 1.0, n), guess_stride)
         self.stride = stride
         self.remainder = remainder
+        self.guess_stride = int(guess_stride)
         self.input_modes = input_modes
         sensors = len(range(0, n, stride))
         self.register_buffer("input_scale", torch.ones((), dtype=torch_dtype))
@@ -383,6 +402,17 @@ class LambdaPodNet(PodDecoder):
     def first_term(self, lam: torch.Tensor) -> torch.Tensor:
         """``k0`` on the triangle (batch, n (n + 1) / 2): a fixed linear map of ``lam``."""
         return lam @ self.first_map
+
+    def base(self, lam: torch.Tensor) -> torch.Tensor:
+        """What the POD part corrects, on the triangle: ``k0`` or ``k0 + G`` (batch, size)."""
+        first = self.first_term(lam)
+        if not self.guess_stride:
+            return first
+        grid = np.linspace(0.0, 1.0, self.n)
+        values = lam.detach().to(torch.float64).cpu().numpy()
+        guess = rd_coarse_remainder(values, grid, self.guess_stride)
+        rows, cols = np.asarray(self.rows), np.asarray(self.cols)
+        return first + torch.as_tensor(guess[:, rows, cols], dtype=first.dtype)
 
     def size(self, lam: torch.Tensor) -> torch.Tensor:
         """``r = sup |lam| / input_scale`` (batch, 1)."""
@@ -410,13 +440,13 @@ class LambdaPodNet(PodDecoder):
         coefficients = self.branch(self.prepare(lam))
         values = self.output_mean + (coefficients * self.output_scale) @ self.output_basis
         if self.remainder:
-            values = self.size(lam) ** 2 * values + self.first_term(lam)
+            values = self.size(lam) ** 2 * values + self.base(lam)
         out = values.new_zeros(values.shape[0], self.n * self.n)
         out.index_copy_(1, self.flat_index, values)
         return out.view(-1, self.n, self.n)
 
     def targets(self, lam: np.ndarray, kernels: np.ndarray) -> np.ndarray:
-        """What the POD basis represents: ``(k - k0) / r^2`` with both edges zeroed, or ``k``.
+        """What the POD basis represents: ``(k - base) / r^2``, both edges zeroed, or ``k``.
 
         Call :meth:`fit_inputs` first (it sets ``input_scale``, which ``r`` needs).
         """
@@ -424,7 +454,7 @@ class LambdaPodNet(PodDecoder):
             return kernels
         with torch.no_grad():
             values = torch.as_tensor(lam, dtype=self.output_basis.dtype)
-            first = self.first_term(values).double().numpy()
+            first = self.base(values).double().numpy()
             size = self.size(values).double().numpy()
         rows, cols = np.asarray(self.rows), np.asarray(self.cols)
         full = np.zeros_like(kernels)
