@@ -351,8 +351,8 @@ class LearnedOperator:
         by the fourth-order solver's kernel (and says so); ``"raise"`` raises.
         A reaction-diffusion kernel operator (``"rd-kernel"``) computes each kernel's
         residual-based stability certificate instead
-        (:func:`~nobackstep_tutorial.learning.lambda_to_k.check_rd_kernels`, tens of
-        milliseconds per kernel at 101 points, more than the solver), with the same policies.
+        (:func:`~nobackstep_tutorial.learning.lambda_to_k.check_rd_kernels`, batched: about
+        2 ms per kernel at 101 points, several times a batched solve), with the same policies.
 
         Raises
         ------
