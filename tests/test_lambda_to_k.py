@@ -21,6 +21,7 @@ from nobackstep_tutorial.learning import lambda_to_k as lk
 from nobackstep_tutorial.learning.pod_networks import LambdaPodNet
 from nobackstep_tutorial.learning.pretrained import (
     LearnedOperator,
+    OutOfDistributionWarning,
     UntrustedKernelWarning,
     save_pretrained,
 )
@@ -198,3 +199,15 @@ def test_shipped_operator_meets_its_targets() -> None:
         kernel = op(lam)
     exact = solve_rd_kernel(lam, op.x)
     assert triangle_relative_l2(kernel, exact) < 1e-3
+
+
+def test_shipped_operator_far_outside_its_ball() -> None:
+    op = load_pretrained("lambda_to_k")
+    lam = np.full(op.x.size, 1e3)  # the kernel is of order e^30: the check refuses it
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        kernel = op(lam, policy="fallback")
+    assert any(issubclass(w.category, UntrustedKernelWarning) for w in caught)
+    assert np.array_equal(kernel, solve_rd_kernel(lam, op.x))
+    with pytest.warns(OutOfDistributionWarning), pytest.raises(ValueError, match="too coarse"):
+        op(np.full(op.x.size, 5e3))  # its 21-point guess cannot be solved

@@ -38,6 +38,7 @@ from .pide import check_triangle
 from .rd_simulate import rd_feedback_row
 from .reaction_diffusion import (
     MIN_POINTS,
+    RdResidual,
     _triangle_weights,
     check_lambda,
     rd_kernel_bound,
@@ -190,7 +191,7 @@ class RdCheck:
 
 
 def _weighted_perturbation(
-    residual, k_hat: FloatArray, grid: FloatArray, h: float
+    residual: RdResidual, k_hat: FloatArray, grid: FloatArray, h: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``Delta``, ``(I - K_hat)^{-1}`` and ``I - K_hat`` as matrices (batched), with weights.
 
@@ -200,9 +201,13 @@ def _weighted_perturbation(
     triangle = _triangle_weights(grid.size, h)
     forward = np.eye(grid.size) - k_hat * triangle
     source = residual.diagonal[..., :, None] * np.eye(grid.size) + residual.interior * triangle
-    transposed = solve_triangular(
-        np.swapaxes(forward, -1, -2), np.swapaxes(source, -1, -2), lower=False
-    )
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        transposed = solve_triangular(
+            np.swapaxes(forward, -1, -2),
+            np.swapaxes(source, -1, -2),
+            lower=False,
+            check_finite=False,
+        )
     return np.swapaxes(transposed, -1, -2), forward, trapezoid_weights(grid.size, h)
 
 
@@ -259,11 +264,17 @@ def rd_certify(
         residual = rd_kernel_residual(k_hat[rows], values[rows], grid)
         delta = _weighted_perturbation(residual, k_hat[rows], grid, h)[0]
         scaled = root[:, None] * delta / root[None, :]
-        bound = np.sqrt(np.sum(scaled**2, axis=(-2, -1)))
-        refine = bound >= threshold
+        with np.errstate(over="ignore", invalid="ignore"):
+            bound = np.sqrt(np.sum(scaled**2, axis=(-2, -1)))
+        bound[~np.isfinite(bound)] = np.inf  # overflowed: certainly not certified
+        refine = (bound >= threshold) & np.isfinite(bound)
         if refine.any():
             gram = np.swapaxes(scaled[refine], -1, -2) @ scaled[refine]
-            bound[refine] = np.sqrt(np.maximum(np.linalg.eigvalsh(gram)[..., -1], 0.0))
+            try:
+                top = np.linalg.eigvalsh(gram)[..., -1]
+            except np.linalg.LinAlgError:  # no convergence: an ill-conditioned, huge Delta
+                top = np.full(int(refine.sum()), np.inf)
+            bound[refine] = np.sqrt(np.maximum(top, 0.0))
         perturbation[rows], exact[rows] = bound, refine
     boundary = np.max(np.abs(k_hat[..., :, 0]), axis=-1)
     scale = np.maximum(np.max(np.abs(k_hat), axis=(-2, -1)), 1.0)

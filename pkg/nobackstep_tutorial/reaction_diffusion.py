@@ -249,7 +249,9 @@ def rd_coarse_remainder(lam: ArrayLike, x: ArrayLike, stride: int) -> FloatArray
     largest = float(np.max(np.abs(values))) if values.size else 0.0
     if step * step * largest / 16.0 > MAX_IMPLICIT_WEIGHT:
         raise ValueError(
-            f"the coarse grid (stride {stride}) is too coarse for max|lam| = {largest:.3g}"
+            f"the coarse grid (stride {stride}, H = {step:.3g}) is too coarse for max|lam| = "
+            f"{largest:.3g}: need H^2 max|lam| / 16 <= {MAX_IMPLICIT_WEIGHT}; use a smaller "
+            "stride, or solve_rd_kernel on the full grid"
         )
     spline = CubicSpline(grid, values, axis=-1)
     half = spline(0.5 * (coarse[1:] + coarse[:-1]))
