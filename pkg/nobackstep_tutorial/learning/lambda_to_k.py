@@ -16,8 +16,8 @@ the bound), and the same network correcting a coarse box-scheme solve on 21 or o
 families (bumps, Fourier series, ramps), whose shapes lie outside the training span; the
 coarse solve does not depend on a training distribution, so its corrections hold there too.
 :func:`train_lambda_to_k` is ``python -m nobackstep_tutorial.train lambda_to_k``; it ships
-the 21-point design. (Two designs of an earlier comparison, the POD of ``k`` itself and a
-branch on 20 principal coordinates of the shape, did worse than the first and were dropped.)
+the 21-point design. (Two designs of the module's first version, the POD of ``k`` itself and
+a branch on 20 principal coordinates of the shape, are no longer compared.)
 
 :func:`check_rd_kernels` is the operator's run-time check, called by
 :meth:`~nobackstep_tutorial.learning.pretrained.LearnedOperator.review`: the residual-based
