@@ -10,6 +10,8 @@ import pytest
 import torch
 
 from nobackstep_tutorial import LearnedOperator, feedback_law, load_pretrained, relative_l2
+from nobackstep_tutorial.kernel_check import UntrustedKernelWarning
+from nobackstep_tutorial.kernels import solve_kernel
 from nobackstep_tutorial.learning import feedback_law as learned_law
 from nobackstep_tutorial.learning.feedback_data import RECIPES, make_dataset
 from nobackstep_tutorial.learning.feedback_law import (
@@ -30,7 +32,7 @@ from nobackstep_tutorial.learning.feedback_networks import (
     PaperFeedbackNet,
     interpolation_matrix,
 )
-from nobackstep_tutorial.learning.pretrained import default_data_dir
+from nobackstep_tutorial.learning.pretrained import OutOfDistributionWarning, default_data_dir
 from nobackstep_tutorial.train import TRAINERS
 
 X = np.linspace(0, 1, 101)
@@ -114,8 +116,10 @@ def test_experiment_registry() -> None:
     assert MOST_ROBUST[1] in DATA_SETS
     assert {CONFIGS[name]["epochs"] for name in LEARNERS} == {20}
     assert CONFIGS["composition-Omega"]["omega"]["epochs"] == 20
+    # a fixed schedule, no time budget: reproducible on any machine
     long = CONFIGS["paper-net-long"]
-    assert long["epochs"] == 2 * CONFIGS["paper-net"]["epochs"] and long["max_seconds"] <= 1500
+    assert "max_seconds" not in long and all("max_seconds" not in c for c in CONFIGS.values())
+    assert long["epochs"] == 160 and long["batch_size"] == 100 and long["monitor_every"] == 10
     assert isinstance(build_learner("paper-net"), PaperFeedbackNet)
     assert isinstance(build_learner("paper-net-long"), PaperFeedbackNet)
     assert TRAINERS["feedback_law_paper"] is learned_law.train_paper_recipe
@@ -153,14 +157,15 @@ def test_compose_with_a_trained_kernel_operator() -> None:
 
 
 def test_shipped_feedback_law_composes_the_kernel_operator(tmp_path) -> None:
-    with pytest.raises(ValueError, match="beta_to_k_paper"):
+    with pytest.raises(ValueError, match="beta_to_k"):
         train_feedback_law(tmp_path)
     for suffix in (".json", ".pt"):
-        shutil.copy(default_data_dir() / f"beta_to_k_paper{suffix}", tmp_path)
+        shutil.copy(default_data_dir() / f"beta_to_k{suffix}", tmp_path)
     train_feedback_law(tmp_path)
     law = load_pretrained("feedback_law", tmp_path)
-    kernel_op = load_pretrained("beta_to_k_paper", tmp_path)
+    kernel_op = load_pretrained("beta_to_k", tmp_path)
     assert law.metadata["state_bound"] is None and law.bound == kernel_op.bound
+    assert law.metadata["check_tolerance"] == kernel_op.check_tolerance
     x = np.linspace(0, 1, 101)
     beta = np.stack([6 * np.cos(g * np.arccos(x)) for g in (2.5, 5.0)])
     u = np.stack([np.sin(np.pi * x), 30 * x])  # far above any training state: no warning
@@ -172,25 +177,62 @@ def test_shipped_feedback_law_composes_the_kernel_operator(tmp_path) -> None:
             torch.as_tensor(beta, dtype=torch.float32), torch.as_tensor(u, dtype=torch.float32)
         )
     assert np.allclose(controls, expected.double().numpy(), rtol=1e-6, atol=1e-6)
-    # the composed kernel is the kernel operator's, read at every tenth point
+    # the composed kernel is the kernel operator's (its coarse solve included), read at every
+    # tenth point
     fine = np.stack([6 * np.cos(g * np.arccos(kernel_op.x)) for g in (2.5, 5.0)])
     with torch.no_grad():
         kernel = law.network.kernel(torch.as_tensor(beta, dtype=torch.float32)).double().numpy()
     assert np.allclose(kernel, kernel_op(fine)[:, ::10], rtol=1e-5, atol=1e-5)
+    assert np.allclose(kernel, solve_kernel(beta, x, "richardson"), rtol=1e-3, atol=1e-3)
+    zero = law(np.zeros(101), np.sin(np.pi * x))  # the coarse-correction network: exactly 0
+    assert zero == 0.0
 
 
 def test_shipped_feedback_law_is_built_from_the_shipped_kernel_operator() -> None:
-    # data/feedback_law.* must be regenerated whenever data/beta_to_k_paper.* is retrained.
-    law, kernel_op = load_pretrained("feedback_law"), load_pretrained("beta_to_k_paper")
-    assert law.metadata["config"]["kernel_operator_sha256"] == kernel_op.metadata["weights_sha256"]
+    # data/feedback_law.* must be regenerated whenever data/beta_to_k.* is retrained.
+    law, kernel_op = load_pretrained("feedback_law"), load_pretrained("beta_to_k")
+    config = law.metadata["config"]
+    assert config["kernel_operator"] == "beta_to_k" == learned_law.KERNEL_OPERATOR
+    assert kernel_op.network.architecture == "coarse_correction"
+    assert law.network.kernel_net.architecture == "coarse_correction"
+    assert config["kernel_operator_sha256"] == kernel_op.metadata["weights_sha256"]
     assert law.metadata["train_seconds"] == kernel_op.metadata["train_seconds"]
     inner = law.network.kernel_net.state_dict()
     assert all(torch.equal(v, inner[k]) for k, v in kernel_op.network.state_dict().items())
 
 
+def test_composed_law_checks_its_kernels() -> None:
+    law = load_pretrained("feedback_law")
+    x = law.x
+    u = np.stack([np.sin(np.pi * x), x])
+    good = 6 * np.cos(3 * np.arccos(x))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        controls = law(np.stack([good, good]), u)
+    assert np.allclose(controls, feedback_law(good, u, x), rtol=1e-3)
+    # inside the ball, beyond what 101 sensors resolve: the kernel's residual gives it away
+    bad = 6 * np.cos(40 * np.arccos(x))
+    with pytest.warns(UntrustedKernelWarning, match="1 of 2 plant.*1 of 2 control"):
+        law(np.stack([good, bad]), u)
+    with pytest.warns(UntrustedKernelWarning, match="exact law"):
+        fallback = law(np.stack([good, bad]), u, policy="fallback")
+    assert fallback[1] == pytest.approx(float(feedback_law(bad, u[1], x)), rel=1e-12)
+    assert fallback[0] == pytest.approx(controls[0], rel=1e-12)
+    with pytest.raises(ValueError, match="failed the run-time check"):
+        law(bad, u[0], policy="raise")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        unchecked = law(bad, u[0], check=False)
+    assert unchecked == pytest.approx(law.evaluate((bad[None], u[:1]))[0], rel=1e-6)
+    # a plant off the ball warns as before
+    with pytest.warns(OutOfDistributionWarning):
+        law(1.5 * good, u[0], check=False)
+
+
 def test_shipped_omega_law_is_built_from_the_shipped_kernel_operator() -> None:
     # data/feedback_law_omega.* must be regenerated whenever data/beta_to_k_paper.* is retrained.
     law, kernel_op = load_pretrained("feedback_law_omega"), load_pretrained("beta_to_k_paper")
+    assert law.metadata["config"]["kernel_operator"] == learned_law.OMEGA_KERNEL_OPERATOR
     assert law.metadata["config"]["kernel_operator_sha256"] == kernel_op.metadata["weights_sha256"]
     assert law.network.architecture == "kernel-omega-feedback"
     inner = law.network.kernel_net.state_dict()

@@ -20,17 +20,17 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from .learning import beta_to_k, f_to_k, feedback_law, lambda_to_k
+from .learning import beta_to_k, f_to_k, feedback_trainers, lambda_to_k
 from .resources import default_output_dir
 
 # name -> its trainer, ``trainer(data_dir) -> Path``; each operator adds its own entry.
 TRAINERS: dict[str, Callable[[Path], Path]] = {
     "beta_to_k": beta_to_k.train_beta_to_k,
     "beta_to_k_paper": beta_to_k.train_beta_to_k_paper,
-    "feedback_law": feedback_law.train_feedback_law,
-    "feedback_law_paper": feedback_law.train_paper_recipe,
-    "feedback_law_paper_net": feedback_law.train_paper_net_closed_loop,
-    "feedback_law_omega": feedback_law.train_omega_law,
+    "feedback_law": feedback_trainers.train_feedback_law,
+    "feedback_law_paper": feedback_trainers.train_paper_recipe,
+    "feedback_law_paper_net": feedback_trainers.train_paper_net_closed_loop,
+    "feedback_law_omega": feedback_trainers.train_omega_law,
     "f_to_k": f_to_k.train_f_to_k,
     "lambda_to_k": lambda_to_k.train_lambda_to_k,
 }

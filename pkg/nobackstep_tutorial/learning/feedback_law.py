@@ -1,26 +1,22 @@
-"""The learned feedback law ``(beta, u) -> U`` of Chapter 5: its recipe, experiments, trainers.
+"""The learned feedback law ``(beta, u) -> U`` of Chapter 5: its recipe and experiments.
 
 The data sets are drawn by :mod:`~nobackstep_tutorial.learning.feedback_data`, the networks
 are those of :mod:`~nobackstep_tutorial.learning.feedback_networks`, and
 :func:`fit_feedback_law` trains either through the package's one loop,
-:func:`~nobackstep_tutorial.learning.fit.train_network`.
+:func:`~nobackstep_tutorial.learning.fit.train_network`. The shipped operators are written by
+:mod:`~nobackstep_tutorial.learning.feedback_trainers` (its functions can be imported from
+here too).
 
 Every data set of the comparison is drawn from a fixed seed, on the grid of
-``GRID_POINTS = 101`` points of the published code, so the comparison of
-:func:`train_and_evaluate` and the shipped operators (:func:`train_feedback_law`:
-``python -m nobackstep_tutorial.train feedback_law``; :func:`train_omega_law`, the paper's
-Section VI proposal; :func:`train_paper_recipe` and :func:`train_paper_net_closed_loop`) are
-reproducible (up to the time budget of ``"paper-net-long"``, which stops training early on a
-slow or busy machine, as the metadata's ``stopped`` records). All training sets have 50,000
-pairs and share their plants when they have the same number of them: only the states differ.
+``GRID_POINTS = 101`` points of the published code, and every schedule of ``CONFIGS`` is a
+fixed number of epochs (no time budget), so the comparison of :func:`train_and_evaluate` and
+the shipped operators are reproducible. All training sets have 50,000 pairs and share their
+plants when they have the same number of them: only the states differ.
 """
 
 from __future__ import annotations
 
-import os
-import platform
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,7 +28,7 @@ from .feedback_data import FeedbackDataset, make_dataset
 from .feedback_networks import KernelMLP, KernelQuadratureFeedback, PaperFeedbackNet
 from .fit import TrainingHistory, train_network
 from .metrics import relative_l2
-from .pretrained import LearnedOperator, count_parameters, load_pretrained, save_pretrained
+from .pretrained import LearnedOperator, count_parameters
 
 GRID_POINTS = 101
 TRAIN_SEED = 1
@@ -68,19 +64,46 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "supervision": "kernel",
         "omega": {"epochs": 20, "batch_size": 100, "lr": 3e-3},
     },
-    # The paper's network at (nearly) the paper's budget, outside the equal-budget comparison:
-    # the paper trains it for about 20 minutes on a GPU (its notebook: 250 to 300 epochs of 450
-    # batches of 100, about 115,000 steps); here 40 epochs (20,000 steps, twice the
-    # comparison's budget) on one thread, capped at 25 minutes of wall time (on a shared
-    # machine that is less than 15 minutes of CPU time).
-    "paper-net-long": {"epochs": 40, "batch_size": 100, "lr": 1e-3, "max_seconds": 1500.0},
+    # The paper's network with a longer schedule, outside the equal-budget comparison: the
+    # paper trains it for about 20 minutes on a GPU (its notebook: 250 to 300 epochs of 450
+    # batches of 100, about 115,000 Adam steps). Here 160 epochs of 500 batches of 100,
+    # 80,000 steps (about 70 % of the paper's), with the comparison's one-cycle schedule, on
+    # one thread: about 9 s an epoch, 25 minutes of CPU time, which on the shared two-core
+    # machine is about 45 minutes of wall time. No time cap: the run is the same, bit for
+    # bit, on every machine. The training error is monitored every 10 epochs.
+    "paper-net-long": {"epochs": 160, "batch_size": 100, "lr": 1e-3, "monitor_every": 10},
 }
+# training pairs on which fit_feedback_law's monitor_every measures the training error
+MONITOR_PAIRS = 10_000
+# the learning-rate schedule of fit_feedback_law and fit_omega, as their metadata records it
+SCHEDULE = (
+    "Adam, one-cycle (torch OneCycleLR): linear warm-up over the first 10 % of the steps to "
+    "the peak rate lr, cosine decay to lr / 25 / 1e4"
+)
 # the most robust (learner, data set) of the comparison: smallest worst error over the tests
 MOST_ROBUST = ("composition-k", "closed-loop, 500 plants")
-# the shipped feedback law composes this kernel operator (Chapter 3) with the quadrature
-KERNEL_OPERATOR = "beta_to_k_paper"
 # the training set of the shipped Omega_hat (feedback_law_omega)
 OMEGA_DATA = "paper"
+# the names of feedback_trainers that this module also provides (see __getattr__)
+TRAINER_NAMES: tuple[str, ...] = (
+    "KERNEL_OPERATOR",
+    "OMEGA_KERNEL_OPERATOR",
+    "train_and_save",
+    "train_feedback_law",
+    "train_omega_law",
+    "train_paper_recipe",
+    "train_paper_net_closed_loop",
+)
+
+
+def __getattr__(name: str) -> Any:
+    """The shipped operators' trainers, from
+    :mod:`~nobackstep_tutorial.learning.feedback_trainers` (which imports this module)."""
+    if name in TRAINER_NAMES:
+        from . import feedback_trainers
+
+        return getattr(feedback_trainers, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def grid() -> np.ndarray:
@@ -135,6 +158,7 @@ def fit_feedback_law(
     normalize: str = "plant",
     supervision: str = "control",
     max_seconds: float | None = None,
+    monitor_every: int = 0,
     progress: bool | None = None,
 ) -> TrainingHistory:
     """Train a feedback learner on ``data`` with Adam and a one-cycle learning-rate schedule.
@@ -157,7 +181,11 @@ def fit_feedback_law(
     learning rate warms up over the first tenth of the steps and then decays by a cosine
     to almost zero (torch's ``OneCycleLR``, final rate ``lr / 25 / 10^4``). Batches are drawn
     with a seeded generator: the run is reproducible (unless ``max_seconds``, a time budget
-    for :func:`~nobackstep_tutorial.learning.fit.train_network`, cuts it short).
+    for :func:`~nobackstep_tutorial.learning.fit.train_network`, cuts it short). With
+    ``monitor_every = m > 0`` the relative L2 error of ``U`` on the first ``MONITOR_PAIRS``
+    training pairs is measured every ``m`` epochs and at the end (the history's
+    ``eval_epochs`` and ``eval_loss``); it draws no random numbers, so the weights are the
+    same with or without it.
 
     Returns
     -------
@@ -195,6 +223,14 @@ def fit_feedback_law(
         squared = torch.sum((model.kernel(beta[plant]) - kernels[plant]) ** 2, dim=-1)
         return torch.mean(squared * kernel_weight[plant])
 
+    monitor = None
+    if monitor_every:
+        pairs = slice(0, min(MONITOR_PAIRS, len(data)))
+        monitored = (data.beta[data.plant[pairs]], data.u[pairs])
+
+        def monitor(model: nn.Module) -> float:
+            return relative_l2(predict(model, *monitored), data.U[pairs])
+
     return train_network(
         network,
         kernel_loss if supervision == "kernel" else control_loss,
@@ -214,6 +250,8 @@ def fit_feedback_law(
         seed=seed,
         threads=threads,
         max_seconds=max_seconds,
+        eval_fn=monitor,
+        eval_every=monitor_every,
         progress=progress,
         description=f"feedback law ({supervision})",
     )
@@ -340,6 +378,8 @@ def train_and_evaluate(
         "train_cpu_seconds": time.process_time() - cpu_start,
         "loadavg": history.loadavg,
         "final_loss": history.epoch_loss[-1],
+        "epoch_loss": history.epoch_loss,
+        "monitor": {"epochs": history.eval_epochs, "train_rel_l2": history.eval_loss},
         "epochs_run": len(history.epoch_loss),
         "stopped": history.stopped,
         "train": evaluate(network, data),
@@ -365,192 +405,6 @@ def evaluate_on_test_sets(network: nn.Module) -> dict[str, dict[str, float]]:
         errors = relative_l2(kernel, data.kernel)
         results["kernel"] = {"mean_rel_l2": float(errors.mean()), "max_rel_l2": float(errors.max())}
     return results
-
-
-def train_and_save(
-    name: str,
-    learner: str,
-    data_name: str,
-    data_dir: Path | None = None,
-    config: dict[str, Any] | None = None,
-) -> Path:
-    """Train ``learner`` on ``data_name`` and write it as the feedback operator ``name``.
-
-    ``config`` (keyword arguments of :func:`fit_feedback_law`) defaults to the learner's
-    entry of ``CONFIGS``.
-
-    Returns
-    -------
-    Path
-        The metadata file written (``NAME.json`` beside ``NAME.pt``).
-    """
-    training = CONFIGS[learner] if config is None else config
-    network, record = train_and_evaluate(learner, data_name, training)
-    config = {
-        "learner": learner,
-        "data": data_name,
-        "recipe": list(DATA_SETS[data_name]),
-        "training": training,
-        "grid_points": GRID_POINTS,
-        "gamma_range": [2.0, 6.0],
-        "amplitude": 6.0,
-    }
-    metadata = {
-        "train_seconds": record["train_seconds"],
-        "parameters": record["parameters"],
-        "train_rel_l2": record["train"]["rel_l2"],
-        "test_rel_l2": record["test"]["smooth"]["rel_l2"],
-        "test": record["test"],
-        "config": config,
-        "seed": training.get("seed", 0),
-        "torch_version": torch.__version__,
-        "device": f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)",
-        "loadavg": record["loadavg"],
-        "train_cpu_seconds": record["train_cpu_seconds"],
-        "epochs_run": record["epochs_run"],
-        "stopped": record["stopped"],
-        "state_bound": record["state_bound"],
-    }
-    return save_pretrained(
-        name, network, kind="feedback", x=grid(), bound=6.0, metadata=metadata, data_dir=data_dir
-    )
-
-
-def train_feedback_law(data_dir: Path | None = None) -> Path:
-    """The shipped ``feedback_law``: Chapter 3's kernel operator followed by the quadrature.
-
-    Nothing is trained here: the kernel network of ``beta_to_k`` (read from ``data_dir``)
-    is wrapped by :func:`compose_with`, evaluated on the test sets and saved. The law is
-    linear in ``u``, so no state bound is recorded (states of any size are in range); the
-    plant bound is the kernel operator's.
-
-    Raises
-    ------
-    ValueError
-        If ``beta_to_k`` is missing (train it first with
-        ``python -m nobackstep_tutorial.train beta_to_k``).
-    """
-    kernel_operator = load_pretrained(KERNEL_OPERATOR, data_dir)
-    start = time.perf_counter()
-    network = compose_with(kernel_operator)
-    tests = evaluate_on_test_sets(network)
-    seconds = time.perf_counter() - start
-    source = kernel_operator.metadata
-    metadata = {
-        "train_seconds": source["train_seconds"],
-        "compose_seconds": seconds,
-        "parameters": count_parameters(network),
-        "train_rel_l2": None,
-        "test_rel_l2": tests["smooth"]["rel_l2"],
-        "test": tests,
-        "config": {
-            "learner": "composition with a kernel operator",
-            "kernel_operator": KERNEL_OPERATOR,
-            "kernel_operator_sha256": source["weights_sha256"],
-            "kernel_operator_test_rel_l2": source["test_rel_l2"],
-            "kernel_grid_points": int(kernel_operator.x.size),
-            "grid_points": GRID_POINTS,
-            "quadrature": "trapezoid",
-            "interpolation": "cubic spline to the kernel grid, subsampling back",
-        },
-        "seed": source["seed"],
-        "torch_version": torch.__version__,
-        "device": f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)",
-        "loadavg": [os.getloadavg()[0]],
-        "state_bound": None,
-        "state_bound_note": "linear in u: no state is out of range",
-    }
-    return save_pretrained(
-        "feedback_law",
-        network,
-        kind="feedback",
-        x=grid(),
-        bound=kernel_operator.bound,
-        metadata=metadata,
-        data_dir=data_dir,
-    )
-
-
-def train_omega_law(data_dir: Path | None = None) -> Path:
-    """``feedback_law_omega``: Chapter 3's kernel operator followed by a learned ``Omega_hat``.
-
-    The paper's Section VI proposal on the shipped kernel operator: the kernel network of
-    ``beta_to_k`` (read from ``data_dir``, not trained again) and a
-    :class:`~nobackstep_tutorial.learning.bilinear_feedback.BilinearDeepONet` trained by
-    :func:`fit_omega` on the exact kernels, states and controls of the training set
-    ``OMEGA_DATA`` (the budget of ``CONFIGS["composition-Omega"]["omega"]``). The law is
-    linear in ``u``: no state bound is recorded.
-
-    Raises
-    ------
-    ValueError
-        If ``beta_to_k`` is missing.
-    """
-    kernel_operator = load_pretrained(KERNEL_OPERATOR, data_dir)
-    inner = kernel_operator.network
-    network = KernelOmegaFeedback(
-        n=GRID_POINTS,
-        kernel_architecture=inner.architecture,
-        kernel_kwargs=inner.init_kwargs,
-        kernel_points=kernel_operator.x.size,
-    )
-    network.kernel_net.load_state_dict(inner.state_dict())
-    data = training_set(OMEGA_DATA)
-    training = CONFIGS["composition-Omega"]["omega"]
-    cpu_start = time.process_time()
-    torch.manual_seed(0)
-    history = fit_omega(network.omega, data, **training)
-    cpu_seconds = time.process_time() - cpu_start
-    network.eval()
-    tests = evaluate_on_test_sets(network)
-    source = kernel_operator.metadata
-    metadata = {
-        "train_seconds": history.seconds,
-        "train_cpu_seconds": cpu_seconds,
-        "kernel_train_seconds": source["train_seconds"],
-        "parameters": count_parameters(network),
-        "omega_parameters": count_parameters(network.omega),
-        "train_rel_l2": evaluate(network, data)["rel_l2"],
-        "test_rel_l2": tests["smooth"]["rel_l2"],
-        "test": tests,
-        "config": {
-            "learner": "kernel operator followed by a learned Omega_hat",
-            "kernel_operator": KERNEL_OPERATOR,
-            "kernel_operator_sha256": source["weights_sha256"],
-            "data": OMEGA_DATA,
-            "recipe": list(DATA_SETS[OMEGA_DATA]),
-            "training": training,
-            "grid_points": GRID_POINTS,
-        },
-        "seed": 0,
-        "torch_version": torch.__version__,
-        "device": f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)",
-        "loadavg": history.loadavg,
-        "state_bound": None,
-        "state_bound_note": "linear in u: no state is out of range",
-    }
-    return save_pretrained(
-        "feedback_law_omega",
-        network,
-        kind="feedback",
-        x=grid(),
-        bound=kernel_operator.bound,
-        metadata=metadata,
-        data_dir=data_dir,
-    )
-
-
-def train_paper_recipe(data_dir: Path | None = None) -> Path:
-    """``feedback_law_paper``: the paper's network on the paper's data (its Figure 4), trained
-    as ``"paper-net-long"``, near the paper's budget (about 15 minutes on one CPU thread)."""
-    return train_and_save("feedback_law_paper", "paper-net-long", "paper", data_dir=data_dir)
-
-
-def train_paper_net_closed_loop(data_dir: Path | None = None) -> Path:
-    """``feedback_law_paper_net``: the paper's network on the smooth and closed-loop states."""
-    return train_and_save(
-        "feedback_law_paper_net", "paper-net", "closed-loop, 500 plants", data_dir=data_dir
-    )
 
 
 def compose_with(kernel_operator: LearnedOperator, n: int = GRID_POINTS) -> nn.Module:

@@ -9,7 +9,9 @@
 ``KernelQuadratureFeedback`` (architecture ``"kernel-quadrature-feedback"``)
     The composition of operators the paper proposes: a kernel network ``beta -> k_hat``
     (by default :class:`KernelMLP`, architecture ``"kernel-mlp"``; any kernel network of
-    ``KERNEL_NETWORKS`` on any grid can be wrapped) followed by the fixed trapezoid rule for
+    ``KERNEL_NETWORKS`` on any grid can be wrapped, the whole-ball
+    :class:`~nobackstep_tutorial.learning.correction_networks.CoarseCorrectionONet` of
+    ``beta_to_k`` included, with its coarse solve) followed by the fixed trapezoid rule for
     ``(k_hat * u)(1)``. It is exactly linear in ``u``.
 
 Both take float tensors ``beta`` and ``u`` of shape ``(batch, n)`` and return ``(batch,)``,
@@ -29,6 +31,7 @@ from scipy.interpolate import CubicSpline
 from torch import nn
 
 from ..grids import check_grid, quadrature_weights
+from .correction_networks import CoarseCorrectionONet
 from .kernel_deeponet import KernelDeepONet
 from .networks import MLP, DeepONet, saveable
 
@@ -114,7 +117,7 @@ class KernelMLP(nn.Module):
 
 # The kernel networks beta -> k_hat a composition can wrap, by architecture name.
 KERNEL_NETWORKS: dict[str, type[nn.Module]] = {
-    cls.architecture: cls for cls in (KernelMLP, KernelDeepONet)
+    cls.architecture: cls for cls in (KernelMLP, KernelDeepONet, CoarseCorrectionONet)
 }
 
 
@@ -183,12 +186,16 @@ class KernelQuadratureFeedback(nn.Module):
             self.register_buffer("to_kernel_grid", as_tensor(to_fine), persistent=False)
             self.register_buffer("from_kernel_grid", as_tensor(to_coarse), persistent=False)
 
+    def kernel_on_kernel_grid(self, beta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The plant as the kernel network sees it and its ``k_hat``, both on that network's
+        grid of ``kernel_points``, (batch, kernel_points) each."""
+        seen = beta @ self.to_kernel_grid.T.to(beta.dtype) if self.resample else beta
+        return seen, self.kernel_net(seen)
+
     def kernel(self, beta: torch.Tensor) -> torch.Tensor:
         """``k_hat`` on this operator's grid, (batch, n)."""
-        if not self.resample:
-            return self.kernel_net(beta)
-        fine = self.kernel_net(beta @ self.to_kernel_grid.T.to(beta.dtype))
-        return fine @ self.from_kernel_grid.T.to(fine.dtype)
+        _, fine = self.kernel_on_kernel_grid(beta)
+        return fine @ self.from_kernel_grid.T.to(fine.dtype) if self.resample else fine
 
     def forward(self, beta: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """``beta``, ``u`` (batch, n) -> ``U`` (batch,)."""

@@ -34,6 +34,7 @@ from ..kernel_check import DEFAULT_TOLERANCE, UntrustedKernelWarning, check_kern
 from ..kernels import solve_kernel
 from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
 from .correction_networks import CoarseCorrectionONet
+from .feedback_check import review_composed_law
 from .feedback_networks import KernelMLP, KernelQuadratureFeedback, PaperFeedbackNet
 from .kernel_deeponet import KernelDeepONet
 from .pod_networks import LambdaPodNet, PcaPodNet, SubsampledPodNet
@@ -201,7 +202,8 @@ class LearnedOperator:
     that includes a run-time check of every answer against the kernel equation, which warns
     with :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` when an answer
     is not trustworthy (``op(beta, check=False)`` skips it, ``op(beta, policy="fallback")``
-    returns the solver's kernel for the flagged plants).
+    returns the solver's kernel for the flagged plants); a composed feedback law checks the
+    kernels behind its controls the same way.
 
     Attributes
     ----------
@@ -287,8 +289,9 @@ class LearnedOperator:
             ``beta`` (kernel operators), ``beta, u`` (feedback laws), ``f`` (``kernel2d``) or
             ``lam`` (``rd-kernel``).
         check : bool
-            Run a kernel operator's run-time check (default); ``False`` skips it, for
-            callers who verify the answer themselves. Other kinds have no check yet.
+            Run the run-time check (default) of a kernel operator, or of a composed feedback
+            law (its kernels); ``False`` skips it, for callers who verify the answer
+            themselves. Other kinds have no check yet.
         policy : {"warn", "fallback", "raise"}
             What to do with answers that fail the check: warn
             (:class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`), replace
@@ -353,6 +356,10 @@ class LearnedOperator:
         residual-based stability certificate instead
         (:func:`~nobackstep_tutorial.learning.lambda_to_k.check_rd_kernels`, tens of
         milliseconds per kernel at 101 points, more than the solver), with the same policies.
+        A composed feedback law (a network that computes a kernel ``k_hat`` first) checks the
+        kernel of each distinct plant in the same way, on its kernel network's grid
+        (:func:`~nobackstep_tutorial.learning.feedback_check.review_composed_law`;
+        ``"fallback"`` returns the exact law's controls).
 
         Raises
         ------
@@ -365,6 +372,10 @@ class LearnedOperator:
                 f"{self.name}: the network's answer is not finite (NaN or inf) for inputs of "
                 f"sup norm up to {max(float(np.max(np.abs(a))) for a in inputs):.4g}; the "
                 f"training bound is {self.bound:.4g}"
+            )
+        if check and isinstance(self.network, KernelQuadratureFeedback):  # a composed law
+            return review_composed_law(
+                self.name, self.network, inputs, output, self.x, self.check_tolerance, policy
             )
         if not check or self.kind not in ("kernel", "rd-kernel"):
             return output

@@ -1,0 +1,143 @@
+"""The run-time check of a composed feedback law: is the kernel behind this control trustworthy?
+
+A composition ``U = (k_hat * u)(1)``
+(:class:`~nobackstep_tutorial.learning.feedback_networks.KernelQuadratureFeedback`, or
+:class:`~nobackstep_tutorial.learning.bilinear_feedback.KernelOmegaFeedback` with a learned
+``Omega_hat`` in place of the quadrature) is only as good as its kernel, and its kernel can
+be checked without any exact kernel, exactly as a kernel operator checks its own answers:
+with the residual of the kernel equation
+(:func:`~nobackstep_tutorial.kernel_check.check_kernels`). The check runs on the grid of the
+kernel network, on the plant as that network sees it (``beta`` interpolated there), so a
+composed law inherits its kernel operator's check: the same residual, the same error
+estimate, the same tolerance. Only the distinct plants of a batch are checked (a batch of
+states for one plant costs one kernel evaluation more).
+
+:class:`~nobackstep_tutorial.learning.pretrained.LearnedOperator` calls
+:func:`review_composed_law` on every call of such a feedback law, unless ``check=False``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import OrderedDict
+
+import numpy as np
+import torch
+
+from ..feedback import feedback_law
+from ..grids import FloatArray
+from ..kernel_check import UntrustedKernelWarning, check_kernels
+from .feedback_networks import KernelQuadratureFeedback
+
+
+def review_composed_law(
+    name: str,
+    network: KernelQuadratureFeedback,
+    inputs: tuple[np.ndarray, np.ndarray],
+    output: np.ndarray,
+    x: FloatArray,
+    tolerance: float,
+    policy: str,
+) -> np.ndarray:
+    """Check the kernels behind a composed law's controls; warn, fall back or raise.
+
+    Parameters
+    ----------
+    name : str
+        The operator's name (for the message).
+    network : KernelQuadratureFeedback
+        The composition that computed ``output``.
+    inputs : (beta, u)
+        The batched plants and states, ``(batch, n)`` each, on the law's grid ``x``.
+    output : ndarray, shape (batch,)
+        The network's controls.
+    x : ndarray, shape (n,)
+        The law's grid.
+    tolerance : float
+        Largest estimated relative L2 error of a kernel.
+    policy : {"warn", "fallback", "raise"}
+        For the pairs whose plant's kernel fails the check: warn with
+        :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`; replace their
+        controls by the exact law's (the fourth-order solver's kernel and the trapezoid
+        rule, :func:`~nobackstep_tutorial.feedback.feedback_law`) and warn; or raise.
+
+    Returns
+    -------
+    ndarray, shape (batch,)
+
+    Raises
+    ------
+    ValueError
+        With ``policy="raise"``, when a kernel fails the check.
+    """
+    beta, u = inputs
+    plants, plant_of_pair = np.unique(beta, axis=0, return_inverse=True)
+    plant_of_pair = plant_of_pair.reshape(-1)
+    verdicts = _verdicts(network, plants, tolerance)
+    error = np.array([v[1] for v in verdicts])
+    flagged = np.flatnonzero([not v[0] for v in verdicts])
+    if flagged.size == 0:
+        return output
+    worst = int(flagged[np.argmax(error[flagged])])
+    pairs = np.isin(plant_of_pair, flagged)
+    message = (
+        f"{name}: the kernel of {flagged.size} of {len(plants)} plant(s) failed the run-time "
+        f"check, {int(pairs.sum())} of {len(beta)} control(s) affected (worst: "
+        f"{verdicts[worst][2]})"
+    )
+    if policy == "raise":
+        raise ValueError(message)
+    if policy == "fallback":
+        output = output.copy()
+        output[pairs] = feedback_law(beta[pairs], u[pairs], x)
+        message += "; returned the exact law's controls (solve_kernel, richardson) for them"
+    else:
+        message += (
+            "; do not use these controls without checking them: policy='fallback' returns "
+            "the exact law's instead"
+        )
+    warnings.warn(message, UntrustedKernelWarning, stacklevel=4)
+    return output
+
+
+# verdicts kept per network: (plant bytes, tolerance) -> (trusted, eta, description)
+CACHE_SIZE = 256
+
+
+def _cache(network: KernelQuadratureFeedback) -> OrderedDict:
+    cache = network.__dict__.get("_kernel_checks")
+    if cache is None:
+        cache = network.__dict__["_kernel_checks"] = OrderedDict()
+    return cache
+
+
+def _verdicts(
+    network: KernelQuadratureFeedback, plants: np.ndarray, tolerance: float
+) -> list[tuple[bool, float, str]]:
+    """``(trusted, eta, description)`` of each plant. Plants not seen before are checked in
+    one batch and their verdicts cached (the newest ``CACHE_SIZE``), so that a loop that
+    calls the law with one plant at every step checks it once."""
+    cache = _cache(network)
+    keys = [(plant.tobytes(), tolerance) for plant in plants]
+    new = [i for i, key in enumerate(keys) if key not in cache]
+    if new:
+        with torch.no_grad():
+            seen, kernel = network.kernel_on_kernel_grid(
+                torch.as_tensor(plants[new], dtype=next(network.parameters()).dtype)
+            )
+        result = check_kernels(
+            seen.double().numpy(),
+            kernel.double().numpy(),
+            np.linspace(0.0, 1.0, seen.shape[-1]),
+            tolerance=tolerance,
+        )
+        for j, i in enumerate(new):
+            cache[keys[i]] = (
+                bool(result.trusted[j]),
+                float(result.estimated_error[j]),
+                result.describe(j),
+            )
+    verdicts = [cache[key] for key in keys]
+    while len(cache) > CACHE_SIZE:
+        cache.popitem(last=False)
+    return verdicts
