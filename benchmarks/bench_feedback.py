@@ -7,10 +7,12 @@ smooth states and closed-loop states, and merges its row into
 ``benchmarks/results/feedback.json`` (with the load average, since the CPU may be shared),
 which Chapter 5 reads.
 
-The learners of ``LEARNERS`` run by default. The paper's network at the paper's budget,
-``--learner paper-net-long --data paper`` (15 minutes), is the shipped
-``feedback_law_paper``: ``--shipped`` evaluates that operator (written by
-``python -m nobackstep_tutorial.train feedback_law_paper``) instead of training it again.
+The learners of ``LEARNERS`` run by default. The paper's network with a longer, fixed
+schedule (80,000 Adam steps, about 25 minutes of CPU time on one thread),
+``--learner paper-net-long --data paper``, is the shipped ``feedback_law_paper``:
+``--shipped`` evaluates that operator (written by
+``python -m nobackstep_tutorial.train feedback_law_paper``) instead of training it again,
+and records its schedule and monitored training error.
 """
 
 from __future__ import annotations
@@ -111,6 +113,9 @@ def shipped_row(learner: str, data: str) -> dict:
         "train_seconds": meta["train_seconds"],
         "loadavg": meta["loadavg"],
         "epochs_run": meta["epochs_run"],
+        "adam_steps": meta["adam_steps"],
+        "train_cpu_seconds": meta["train_cpu_seconds"],
+        "train_rel_l2_monitor": meta["train_rel_l2_monitor"],
         "stopped": meta["stopped"],
         "train": {"rel_l2": meta["train_rel_l2"]},
         "test": evaluate_on_test_sets(operator.network),

@@ -14,17 +14,21 @@ operator's grid by a cubic spline, for a batch of a thousand plants. Together wi
 network's point this gives a work-precision diagram.
 
 Results go to ``benchmarks/results/operators.json`` and ``operators_coarse.json``.
+``--operator NAME`` (repeatable) reruns only that operator's rows and merges them into
+``operators.json`` (each marked with its date and load average; the coarse-grid rows are
+kept).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import warnings
 
 import numpy as np
 import torch
 from scipy.interpolate import CubicSpline
-from timing import median_seconds, print_table, write_results
+from timing import RESULTS, machine, median_seconds, print_table, write_results
 
 from nobackstep_tutorial import (
     backstepping_control,
@@ -114,9 +118,12 @@ def _batched(values) -> np.ndarray:
     return np.atleast_1d(np.asarray(values, dtype=np.float64))
 
 
-def operator_rows(quick: bool) -> list[dict]:
+OPERATORS = ("beta_to_k_paper", "feedback_law", "f_to_k")
+
+
+def operator_rows(quick: bool, names: tuple[str, ...] = OPERATORS) -> list[dict]:
     rows = []
-    for name in ("beta_to_k_paper", "feedback_law", "f_to_k"):
+    for name in names:
         if not (default_data_dir() / f"{name}.json").exists():
             continue
         operator = load_pretrained(name)
@@ -175,8 +182,35 @@ def coarse_solver_rows(quick: bool) -> list[dict]:
     return rows
 
 
-def main(quick: bool) -> None:
+def merge_operator_rows(rows: list[dict], names: tuple[str, ...], quick: bool) -> None:
+    """Replace the rows of the operators ``names`` in ``operators.json``, keeping the rest."""
+    path = RESULTS / ("operators.quick.json" if quick else "operators.json")
+    record = json.loads(path.read_text())
+    now = machine()
+    stamp = f"{now['date']}, load average {now['load average']}"
+    fresh = {
+        name: [{**row, "measured": stamp} for row in rows if row["operator"] == name]
+        for name in names
+    }
+    merged = []
+    for row in record["rows"]:
+        if row["operator"] in fresh:
+            merged += fresh.pop(row["operator"])
+        elif row["operator"] not in names:
+            merged.append(row)
+    record["rows"] = merged + [row for left in fresh.values() for row in left]
+    record["machine"]["partial rerun"] = f"{', '.join(names)}: {stamp}"
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print("merged into", path)
+
+
+def main(quick: bool, names: list[str] | None = None) -> None:
     torch.set_num_threads(1)
+    if names:
+        rows = operator_rows(quick, tuple(names))
+        print_table(rows)
+        merge_operator_rows(rows, tuple(names), quick)
+        return
     rows = operator_rows(quick)
     if rows:
         print_table(rows)
@@ -189,4 +223,8 @@ def main(quick: bool) -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="a few repeats, small batches")
-    main(parser.parse_args().quick)
+    parser.add_argument(
+        "--operator", choices=OPERATORS, action="append", help="rerun only these operators' rows"
+    )
+    args = parser.parse_args()
+    main(args.quick, args.operator)

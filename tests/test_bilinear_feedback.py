@@ -120,5 +120,5 @@ def test_registry_round_trip(tmp_path) -> None:
             .double()
             .numpy()
         )
-    assert np.allclose(operator(beta, u), direct)
+    assert np.allclose(operator(beta, u, check=False), direct)  # untrained: not checked
     assert float(operator.network.omega.output_scale) == 2.5

@@ -12,6 +12,8 @@ from helpers import save_small
 
 from nobackstep_tutorial import OutOfDistributionWarning, load_pretrained
 from nobackstep_tutorial.grids import quadrature_weights
+from nobackstep_tutorial.kernel_check import UntrustedKernelWarning
+from nobackstep_tutorial.learning.correction_networks import CoarseCorrectionONet
 from nobackstep_tutorial.learning.feedback_networks import (
     KERNEL_NETWORKS,
     KernelMLP,
@@ -85,13 +87,19 @@ def test_feedback_operator_round_trip_and_state_bound_warning(tmp_path) -> None:
             .double()
             .numpy()
         )
-    with warnings.catch_warnings():
+    with warnings.catch_warnings():  # untrained: its kernel is not checked here
         warnings.simplefilter("error")
-        assert np.array_equal(operator(beta, u), expected)
-        assert isinstance(operator(beta[0], u[0]), float)
+        assert np.array_equal(operator(beta, u, check=False), expected)
+        assert isinstance(operator(beta[0], u[0], check=False), float)
     with pytest.warns(OutOfDistributionWarning, match="u is"):
-        operator(beta, 20 * u)
+        operator(beta, 20 * u, check=False)
+    with pytest.warns(UntrustedKernelWarning, match="fb: the kernel of 1 of 1 plant"):
+        operator(beta, u)  # checked by default: an untrained kernel fails
 
 
 def test_the_composition_wraps_the_kernel_networks_it_names() -> None:
-    assert KERNEL_NETWORKS == {"kernel-mlp": KernelMLP, "deeponet": KernelDeepONet}
+    assert KERNEL_NETWORKS == {
+        "kernel-mlp": KernelMLP,
+        "deeponet": KernelDeepONet,
+        "coarse_correction": CoarseCorrectionONet,
+    }
