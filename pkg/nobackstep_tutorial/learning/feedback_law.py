@@ -357,8 +357,10 @@ def train_and_evaluate(
     network : torch.nn.Module
         The trained network, in evaluation mode.
     record : dict
-        ``learner``, ``data``, ``parameters``, ``train_seconds``, ``loadavg`` (before and
-        after), ``train`` and ``test`` errors (see :func:`evaluate`), ``state_bound``.
+        ``learner``, ``data``, ``parameters``, ``train_seconds``, ``train_cpu_seconds``,
+        ``loadavg`` (before and after), ``epoch_loss`` (of every epoch), ``monitor`` (the
+        training error measured every ``monitor_every`` epochs), ``epochs_run``,
+        ``stopped``, ``train`` and ``test`` errors (see :func:`evaluate`), ``state_bound``.
     """
     data = training_set(data_name)
     config = dict(CONFIGS[learner] if config is None else config)

@@ -10,7 +10,8 @@ Each function builds one operator of ``data/`` from the recipe of
   paper-family kernel operator ``beta_to_k_paper`` (``OMEGA_KERNEL_OPERATOR``) followed by a
   learned bilinear ``Omega_hat``;
 * :func:`train_paper_recipe`, ``feedback_law_paper``: the paper's network on the paper's
-  data at the paper's budget of Adam steps (``CONFIGS["paper-net-long"]``, a fixed schedule);
+  data with a longer, fixed schedule (``CONFIGS["paper-net-long"]``: 80,000 Adam steps, about
+  70 % of the paper's);
 * :func:`train_paper_net_closed_loop`, ``feedback_law_paper_net``: the paper's network on
   closed-loop states.
 
@@ -187,9 +188,10 @@ def train_omega_law(data_dir: Path | None = None) -> Path:
     ``OMEGA_KERNEL_OPERATOR`` (``beta_to_k_paper``, Chapter 3's fit to the paper's family;
     read from ``data_dir``, not trained again) and a
     :class:`~nobackstep_tutorial.learning.bilinear_feedback.BilinearDeepONet` trained by
-    :func:`fit_omega` on the exact kernels, states and controls of the training set
-    ``OMEGA_DATA`` (the budget of ``CONFIGS["composition-Omega"]["omega"]``). The law is
-    linear in ``u``: no state bound is recorded.
+    :func:`~nobackstep_tutorial.learning.feedback_law.fit_omega` on the exact kernels, states
+    and controls of the training set ``OMEGA_DATA`` (the budget of
+    ``CONFIGS["composition-Omega"]["omega"]``). The law is linear in ``u``: no state bound is
+    recorded.
 
     Raises
     ------
