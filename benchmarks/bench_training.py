@@ -3,19 +3,24 @@
 Run ``python benchmarks/bench_training.py`` (add ``--quick`` for a smoke test). It reruns the
 shipped recipes on one torch thread from their fixed seeds and reads the clock at every
 evaluation of the test error, so that the time at which the error first falls below a
-target is measured, not estimated. The targets are the paper's reported test errors
-(``5e-3`` for ``beta -> k``, ``3.3e-2`` for the feedback law, ``1.8e-3`` for the PIDE
-kernel) and this book's stretch target ``1e-3``. The cost of making the training labels is
-timed as well: it belongs to the price of an operator.
+target is measured, not estimated. Every target is a relative L2 error: the paper's
+reported test errors in that metric (``5e-3`` for ``beta -> k``, a relative error in the
+paper's notebook too; ``7.2e-3`` for the feedback law and ``2e-2`` for the PIDE kernel, the
+paper's mean-squared errors ``3.3e-2`` and ``1.8e-3`` converted with the root-mean-square
+size of the published labels, Chapters 5 and 6) and this book's stretch target ``1e-3``.
+The cost of making the training labels is timed as well: it belongs to the price of an
+operator.
 
 Each row is one operator and one target:
 
 * ``beta_to_k``: the shipped recipe (1000 epochs of Adam with a cosine schedule and an
   L-BFGS finish), evaluated every 5 epochs, and the same recipe with a ten times shorter
   schedule (100 epochs, no L-BFGS), which shows how much of the budget a given target needs.
-* ``feedback_law``: no training of its own. It is the kernel operator followed by the
+* ``feedback_law``: no training of its own. It is a kernel operator followed by the
   trapezoid integral, so its time is the kernel operator's plus the composition; its error
-  is measured on the smooth test states of Chapter 5.
+  is measured on the smooth test states of Chapter 5. The kernel operator here is the
+  paper-family recipe of the ``beta_to_k`` rows (the shipped law composes the whole-ball
+  ``beta_to_k``, whose training time its metadata records).
 * ``f_to_k``: a one-shot fit (principal components, a polynomial branch and a POD trunk),
   so the time to any target it reaches is the fit time.
 
@@ -41,7 +46,9 @@ from nobackstep_tutorial.learning.f_to_k import N_TRAIN, SHIPPED_DESIGN, make_da
 from nobackstep_tutorial.learning.feedback_law import evaluate_on_test_sets
 
 STRETCH = 1e-3
-PAPER_TEST_ERROR = {"beta_to_k": 5e-3, "feedback_law": 3.3e-2, "f_to_k": 1.8e-3}
+# The paper's test errors as relative L2 errors: beta -> k as reported; the feedback law's and
+# the PIDE kernel's mean-squared errors 3.3e-2 and 1.8e-3 converted (Chapters 5 and 6).
+PAPER_TEST_ERROR = {"beta_to_k": 5e-3, "feedback_law": 7.2e-3, "f_to_k": 2e-2}
 
 
 def _row(
@@ -128,7 +135,7 @@ def feedback_law_rows(shipped: dict) -> list[dict]:
         rows.append(
             _row(
                 "feedback_law",
-                "kernel operator (shipped recipe) + trapezoid integral",
+                "paper-family kernel operator + trapezoid integral",
                 target,
                 total if error <= target else None,
                 shipped["label_seconds"],
