@@ -119,7 +119,8 @@ def test_experiment_registry() -> None:
     # a fixed schedule, no time budget: reproducible on any machine
     long = CONFIGS["paper-net-long"]
     assert "max_seconds" not in long and all("max_seconds" not in c for c in CONFIGS.values())
-    assert long["epochs"] == 160 and long["batch_size"] == 100 and long["monitor_every"] == 10
+    assert long["epochs"] == 64 and long["batch_size"] == 100 and long["monitor_every"] == 8
+    assert long["lr"] == 3e-4  # at 1e-3 held over a long schedule the network collapsed
     assert isinstance(build_learner("paper-net"), PaperFeedbackNet)
     assert isinstance(build_learner("paper-net-long"), PaperFeedbackNet)
     assert TRAINERS["feedback_law_paper"] is learned_law.train_paper_recipe
@@ -238,3 +239,16 @@ def test_shipped_omega_law_is_built_from_the_shipped_kernel_operator() -> None:
     inner = law.network.kernel_net.state_dict()
     assert all(torch.equal(v, inner[k]) for k, v in kernel_op.network.state_dict().items())
     assert law.metadata["state_bound"] is None
+
+
+def test_shipped_paper_network_records_its_fixed_schedule() -> None:
+    # data/feedback_law_paper.* is CONFIGS["paper-net-long"] run to its end, no time budget
+    meta = load_pretrained("feedback_law_paper").metadata
+    training = meta["config"]["training"]
+    assert training == CONFIGS["paper-net-long"] and "max_seconds" not in training
+    assert meta["stopped"] == "completed" and meta["epochs_run"] == training["epochs"]
+    assert meta["adam_steps"] == training["epochs"] * 50_000 // training["batch_size"]
+    assert meta["schedule"] == learned_law.SCHEDULE and len(meta["epoch_loss"]) == 64
+    monitor = meta["train_rel_l2_monitor"]
+    assert monitor["epochs"] == list(range(8, 65, 8)) and monitor["pairs"] == 10_000
+    assert len(monitor["train_rel_l2"]) == 8 and min(monitor["train_rel_l2"]) > 0

@@ -66,19 +66,20 @@ CONFIGS: dict[str, dict[str, Any]] = {
     },
     # The paper's network with a longer schedule, outside the equal-budget comparison: the
     # paper trains it for about 20 minutes on a GPU (its notebook: 250 to 300 epochs of 450
-    # batches of 100, about 115,000 Adam steps). Here 160 epochs of 500 batches of 100,
-    # 80,000 steps (about 70 % of the paper's), with the comparison's one-cycle schedule, on
-    # one thread: about 9 s an epoch, 25 minutes of CPU time, which on the shared two-core
-    # machine is about 45 minutes of wall time. No time cap: the run is the same, bit for
-    # bit, on every machine. The training error is monitored every 10 epochs.
-    "paper-net-long": {"epochs": 160, "batch_size": 100, "lr": 1e-3, "monitor_every": 10},
+    # batches of 100, about 115,000 Adam steps). Here 64 epochs of 500 batches of 100,
+    # 32,000 steps, with the comparison's one-cycle schedule at the peak rate 3e-4, on one
+    # thread (about 13 s an epoch on the shared machine). At the comparison's peak rate 1e-3
+    # held over a schedule of 160 epochs the network collapsed after about 20 epochs (its
+    # training error went from 5e-2 to 1: a constant output). No time cap: the run is the
+    # same, bit for bit, on every machine. The training error is monitored every 8 epochs.
+    "paper-net-long": {"epochs": 64, "batch_size": 100, "lr": 3e-4, "monitor_every": 8},
 }
 # training pairs on which fit_feedback_law's monitor_every measures the training error
 MONITOR_PAIRS = 10_000
 # the learning-rate schedule of fit_feedback_law and fit_omega, as their metadata records it
 SCHEDULE = (
-    "Adam, one-cycle (torch OneCycleLR): linear warm-up over the first 10 % of the steps to "
-    "the peak rate lr, cosine decay to lr / 25 / 1e4"
+    "Adam, one-cycle (torch OneCycleLR, cosine phases): from lr / 25 up to the peak rate lr "
+    "over the first 10 % of the steps, then down to lr / 25 / 1e4"
 )
 # the most robust (learner, data set) of the comparison: smallest worst error over the tests
 MOST_ROBUST = ("composition-k", "closed-loop, 500 plants")
