@@ -70,8 +70,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # 32,000 steps, with the comparison's one-cycle schedule at the peak rate 3e-4, on one
     # thread (about 13 s an epoch on the shared machine). At the comparison's peak rate 1e-3
     # held over a schedule of 160 epochs the network collapsed after about 20 epochs (its
-    # training error went from 5e-2 to 1: a constant output). No time cap: the run is the
-    # same, bit for bit, on every machine. The training error is monitored every 8 epochs.
+    # training error went from 5e-2 to 1: a constant output). No time cap: the run does not
+    # depend on the machine's load and repeats bit for bit on the same machine and software
+    # (fit.py). The training error is monitored every 8 epochs.
     "paper-net-long": {"epochs": 64, "batch_size": 100, "lr": 3e-4, "monitor_every": 8},
 }
 # training pairs on which fit_feedback_law's monitor_every measures the training error
