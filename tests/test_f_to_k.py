@@ -89,7 +89,7 @@ def test_polynomial_part_interpolates_a_polynomial_target(tiny_data) -> None:
 
 @pytest.fixture(scope="module")
 def shipped():
-    return load_pretrained("f_to_k")
+    return load_pretrained("f_to_k_paper")
 
 
 def test_shipped_operator_metadata(shipped) -> None:

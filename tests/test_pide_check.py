@@ -84,7 +84,7 @@ def test_residual_refuses_bad_input() -> None:
 
 @pytest.fixture(scope="module")
 def operator() -> PideKernelOperator:
-    op = load_pretrained("f_to_k")
+    op = load_pretrained("f_to_k_paper")
     assert isinstance(op, PideKernelOperator)
     return op
 

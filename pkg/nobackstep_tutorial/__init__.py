@@ -61,6 +61,7 @@ from .observer import OutletObserver
 from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from .pide_ball import PidePlantSample, pide_ball_functions, pide_held_out_functions
 from .pide_check import pide_kernel_residual, pide_relative_residual
+from .pide_coarse import coarse_pide_kernel
 from .pide_simulate import pide_kernel_controller, simulate_pide
 from .plants import chebyshev_beta, pide_f, random_smooth_functions
 from .rd_data import RdKernelData, rd_kernel_dataset, rd_lambda_samples
@@ -171,6 +172,7 @@ __all__ = [
     "check_kernels",
     "closed_loop_growth_rate",
     "closed_loop_spectrum",
+    "coarse_pide_kernel",
     "compatible_state",
     "compose_with",
     "count_parameters",

@@ -20,7 +20,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from .learning import beta_to_k, f_to_k, feedback_law, lambda_to_k
+from .learning import beta_to_k, f_to_k, f_to_k_ball, feedback_law, lambda_to_k
 from .resources import default_output_dir
 
 # name -> its trainer, ``trainer(data_dir) -> Path``; each operator adds its own entry.
@@ -31,7 +31,8 @@ TRAINERS: dict[str, Callable[[Path], Path]] = {
     "feedback_law_paper": feedback_law.train_paper_recipe,
     "feedback_law_paper_net": feedback_law.train_paper_net_closed_loop,
     "feedback_law_omega": feedback_law.train_omega_law,
-    "f_to_k": f_to_k.train_f_to_k,
+    "f_to_k": f_to_k_ball.train_f_to_k_ball,
+    "f_to_k_paper": f_to_k.train_f_to_k_paper,
     "lambda_to_k": lambda_to_k.train_lambda_to_k,
 }
 

@@ -8,9 +8,11 @@ are far more accurate than any network trained on them.
 
 The networks are the POD-DeepONets of :mod:`~nobackstep_tutorial.learning.pod_networks`;
 ``DESIGNS`` lists the three that Chapter 6 compares (``benchmarks/compare_pide_operators.py``)
-and :func:`train_f_to_k` is ``python -m nobackstep_tutorial.train f_to_k``, which ships the
-polynomial branch. A polynomial part is fitted by least squares; an MLP part is trained by
-the package's one loop, :func:`~nobackstep_tutorial.learning.fit.train_network`.
+and :func:`train_f_to_k_paper` is ``python -m nobackstep_tutorial.train f_to_k_paper``, which
+ships the polynomial branch as ``f_to_k_paper`` (the paper-family fit; the whole-ball operator
+``f_to_k`` is :mod:`~nobackstep_tutorial.learning.f_to_k_ball`'s). A polynomial part is
+fitted by least squares; an MLP part is trained by the package's one loop,
+:func:`~nobackstep_tutorial.learning.fit.train_network`.
 """
 
 from __future__ import annotations
@@ -315,8 +317,12 @@ def run_design(name: str, train: KernelData, test: KernelData, seed: int = 0) ->
     }
 
 
-def train_f_to_k(data_dir: Path | None = None) -> Path:
-    """``python -m nobackstep_tutorial.train f_to_k``: data, training and ``data/f_to_k.*``."""
+def train_f_to_k_paper(data_dir: Path | None = None) -> Path:
+    """``python -m nobackstep_tutorial.train f_to_k_paper``: data, training, ``f_to_k_paper.*``.
+
+    The paper's family only (``g = 0``): accurate there, and flagged by the run-time check
+    everywhere else (Chapter 6).
+    """
     torch.set_num_threads(1)
     start = time.perf_counter()
     data = make_dataset()
@@ -349,7 +355,7 @@ def train_f_to_k(data_dir: Path | None = None) -> Path:
         "load": record["load"],
     }
     return save_pretrained(
-        "f_to_k",
+        "f_to_k_paper",
         network,
         kind="kernel2d",
         x=data.x,

@@ -1,7 +1,8 @@
 """The learned PIDE kernel operator ``(f, g) -> k`` that checks its own answers.
 
 :func:`~nobackstep_tutorial.learning.pretrained.load_pretrained` returns a
-:class:`PideKernelOperator` for every operator of kind ``"kernel2d"`` (``f_to_k``). Called as
+:class:`PideKernelOperator` for every operator of kind ``"kernel2d"`` (``f_to_k``,
+``f_to_k_paper``). Called as
 ``op(f)`` or ``op(f, g)``, it evaluates the network and then, by default, the residual of the
 kernel equations at the network's answer on every second grid point
 (:func:`~nobackstep_tutorial.pide_check.pide_relative_residual`: one triangular matrix
@@ -30,7 +31,7 @@ from .pretrained import POLICIES, LearnedOperator
 #: The relative residual above which a learned kernel is reported. It is the accuracy target
 #: for f -> k on the held-out families (2e-2); the residual estimates the relative L2 error.
 RESIDUAL_TOLERANCE = 2e-2
-#: The check's subgrid: every second point (51 of the 101 of f_to_k).
+#: The check's subgrid: every second point (51 of the 101 of f_to_k and f_to_k_paper).
 CHECK_STRIDE = 2
 
 
@@ -45,7 +46,7 @@ class PideKernelOperator(LearnedOperator):
         are ignored).
     g : array_like, shape (batch, n) or (n,), optional
         The coefficient of ``u(0, t)``; ``None`` is ``g = 0``. A network trained for
-        ``g = 0`` only (the paper's ``f_to_k``) refuses a non-zero ``g`` with ``ValueError``.
+        ``g = 0`` only (``f_to_k_paper``) refuses a non-zero ``g`` with ``ValueError``.
     check : bool
         Compute the kernel-equation residual of every answer (default). ``False`` returns
         the network's answer unchecked.

@@ -36,6 +36,7 @@ from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
 from .correction_networks import CoarseCorrectionONet
 from .feedback_networks import KernelMLP, KernelQuadratureFeedback, PaperFeedbackNet
 from .kernel_deeponet import KernelDeepONet
+from .pide_correction_networks import PideCorrectionNet
 from .pod_networks import LambdaPodNet, PcaPodNet, SubsampledPodNet
 
 OperatorKind = Literal["kernel", "feedback", "kernel2d", "rd-kernel"]
@@ -52,6 +53,7 @@ PRETRAINED_NAMES: tuple[str, ...] = (
     "beta_to_k_paper",
     "feedback_law",
     "f_to_k",
+    "f_to_k_paper",
     "lambda_to_k",
 )
 REQUIRED_METADATA: tuple[str, ...] = (
@@ -127,6 +129,7 @@ for _cls in (
     LambdaPodNet,
     PaperFeedbackNet,
     PcaPodNet,
+    PideCorrectionNet,
     SubsampledPodNet,
 ):
     register_architecture(_cls)
