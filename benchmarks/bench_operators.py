@@ -116,7 +116,7 @@ def _batched(values) -> np.ndarray:
 
 def operator_rows(quick: bool) -> list[dict]:
     rows = []
-    for name in ("beta_to_k_paper", "feedback_law", "f_to_k"):
+    for name in ("beta_to_k_paper", "feedback_law", "f_to_k_paper"):
         if not (default_data_dir() / f"{name}.json").exists():
             continue
         operator = load_pretrained(name)

@@ -16,7 +16,7 @@ Each row is one operator and one target:
 * ``feedback_law``: no training of its own. It is the kernel operator followed by the
   trapezoid integral, so its time is the kernel operator's plus the composition; its error
   is measured on the smooth test states of Chapter 5.
-* ``f_to_k``: a one-shot fit (principal components, a polynomial branch and a POD trunk),
+* ``f_to_k_paper``: a one-shot fit (principal components, a polynomial branch and a POD trunk),
   so the time to any target it reaches is the fit time.
 
 Results go to ``benchmarks/results/training.json``.
@@ -41,7 +41,7 @@ from nobackstep_tutorial.learning.f_to_k import N_TRAIN, SHIPPED_DESIGN, make_da
 from nobackstep_tutorial.learning.feedback_law import evaluate_on_test_sets
 
 STRETCH = 1e-3
-PAPER_TEST_ERROR = {"beta_to_k": 5e-3, "feedback_law": 3.3e-2, "f_to_k": 1.8e-3}
+PAPER_TEST_ERROR = {"beta_to_k": 5e-3, "feedback_law": 3.3e-2, "f_to_k_paper": 1.8e-3}
 
 
 def _row(
@@ -139,24 +139,25 @@ def feedback_law_rows(shipped: dict) -> list[dict]:
 
 
 def pide_operator_rows(quick: bool) -> list[dict]:
-    """The one-shot fit of ``f_to_k`` on freshly made sixth-order labels."""
+    """The one-shot fit of ``f_to_k_paper`` on freshly made sixth-order labels."""
     start = time.perf_counter()
     data = make_dataset(n_samples=100, n=21) if quick else make_dataset()
     data_seconds = time.perf_counter() - start
     train, test = data.split(90 if quick else N_TRAIN)
     _, record = run_design(SHIPPED_DESIGN, train, test)
     error = record["test"]["k"]
-    print(f"f_to_k: {error:.2e} in {record['train_seconds']:.1f} s, labels {data_seconds:.1f} s")
+    seconds = record["train_seconds"]
+    print(f"f_to_k_paper: {error:.2e} in {seconds:.1f} s, labels {data_seconds:.1f} s")
     return [
         _row(
-            "f_to_k",
+            "f_to_k_paper",
             SHIPPED_DESIGN,
             target,
             record["train_seconds"] if error <= target else None,
             data_seconds,
             error,
         )
-        for target in (PAPER_TEST_ERROR["f_to_k"], STRETCH)
+        for target in (PAPER_TEST_ERROR["f_to_k_paper"], STRETCH)
     ]
 
 

@@ -1,17 +1,28 @@
-"""Held-out evaluation of the PIDE kernel operator ``(g, f) -> k`` on the ball (issue 17).
+"""Held-out evaluation of the PIDE kernel operators ``(g, f) -> k`` on the ball (issue 17).
 
-For every held-out family of :func:`nobackstep_tutorial.pide_held_out_functions` and for the
-paper's family (``f = 16 C_gamma1(x) C_gamma2(y)``, the published data's distribution),
-with sixth-order labels whose own error is measured by grid refinement, it reports:
+For every held-out family of :func:`nobackstep_tutorial.pide_held_out_functions`, for smooth
+random ``f`` (the mixture's smooth component at sup norm up to 8, from a seed it was not
+trained on) and for the paper's family (``f = 16 C_gamma1(x) C_gamma2(y)``, the published
+data's distribution), with labels whose own error is measured by grid refinement, it reports
+mean and worst relative L2 error and seconds per kernel (batches of the whole test set) of:
 
-* the shipped ``f_to_k`` (trained on the paper's family only, ``g = 0``): mean and worst
-  relative L2 error, seconds per kernel, and how many of its answers the run-time check of
-  :class:`~nobackstep_tutorial.learning.pide_operator.PideKernelOperator` flags (relative
-  residual above its tolerance), with the check's own cost;
-* the solver (trapezoid rule on the operator's 101 points) for comparison.
+* the solver (trapezoid rule on the operators' 101 points);
+* the coarse guess alone (Romberg extrapolation of trapezoid solves on 26 and 51 points,
+  interpolated: :func:`nobackstep_tutorial.pide_coarse.coarse_pide_kernel`), no learning,
+  and the cheaper guess without the extrapolation (the trapezoid solve on 26 points,
+  interpolated);
+* ``f_to_k_paper``, trained on the paper's family only (``g = 0``; families with ``g != 0``
+  are outside what it accepts);
+* the two designs trained on the ball mixture
+  (:data:`nobackstep_tutorial.learning.f_to_k_ball.DESIGNS`): the shipped ``f_to_k`` (the
+  coarse correction, loaded) and the plain POD network on the same inputs, trained here with
+  the same data, recipe and time budget.
 
-Families with ``g != 0`` are outside what ``f_to_k`` accepts; only the solver is timed there.
-Writes ``results/pide_ball.json``. Timings depend on the machine's load, which is recorded.
+For the learned operators it also reports how many answers the run-time check of
+:class:`~nobackstep_tutorial.learning.pide_operator.PideKernelOperator` flags (relative
+residual above its tolerance), how many bad answers it misses, its false alarms (flagged
+while the error is below half the tolerance) and the checked call's cost. Writes
+``results/pide_ball.json``. Timings depend on the machine's load, which is recorded.
 
     python benchmarks/compare_pide_ball.py [--quick]
 """
@@ -24,6 +35,7 @@ import time
 import warnings
 
 import numpy as np
+import torch
 from timing import median_seconds, print_table, write_results
 
 from nobackstep_tutorial import (
@@ -35,16 +47,25 @@ from nobackstep_tutorial import (
     solve_pide_kernel,
     triangle_relative_l2,
 )
+from nobackstep_tutorial.learning import f_to_k_ball
+from nobackstep_tutorial.learning.pide_operator import PideKernelOperator
 from nobackstep_tutorial.pide_ball import (
+    PIDE_BALL_BOUND,
+    PIDE_G_BOUND,
     PIDE_HELD_OUT_FAMILIES,
     PidePlantSample,
+    pide_ball_functions,
     pide_kernel_labels,
     pide_label_refinement_error,
 )
+from nobackstep_tutorial.pide_coarse import coarse_pide_kernel
 
 SEED = 2026
 PAPER_SEED = 7
-# Fields of the operator's rows only (``None`` in the solver's rows).
+SMOOTH_SEED = 31
+SMOOTH_BOUND = 8.0
+FAMILIES = ("paper", *PIDE_HELD_OUT_FAMILIES, "smooth")
+# Fields of the operators' rows only (``None`` in the other rows).
 CHECK_FIELDS = (
     "checked_seconds",
     "check_stride",
@@ -72,18 +93,89 @@ def plants_of(family: str, count: int):
     """``plants(grid, rows)`` of one test set."""
     if family == "paper":
         return lambda grid, rows: paper_family(grid, count, rows)
+    if family == "smooth":
+        return lambda grid, rows: pide_ball_functions(
+            grid,
+            count,
+            bound=SMOOTH_BOUND,
+            amplitude=1.0,
+            seed=SMOOTH_SEED,
+            components={"smooth": 1.0},
+            g_zero=1.0,
+            subset=rows,
+        )
     return lambda grid, rows: pide_held_out_functions(grid, family, count, seed=SEED, subset=rows)
 
 
-def main(quick: bool) -> None:
-    warnings.simplefilter("ignore", UntrustedKernelWarning)  # counted in the table instead
-    operator = load_pretrained("f_to_k")
+def train_plain(quick: bool, x: np.ndarray) -> PideKernelOperator:
+    """The comparison design, trained here on the shipped operator's data and budget."""
+    if quick:
+        data = f_to_k_ball.make_ball_dataset(count=140, n=x.size)  # 120 POD modes
+        train, test = data.split(130)
+        settings = {"adam_steps": 20, "max_seconds": 30.0}
+    else:
+        data = f_to_k_ball.make_ball_dataset(n=x.size)
+        train, test = data.split(f_to_k_ball.N_TRAIN)
+        settings = {}
+    network, record = f_to_k_ball.run_ball_design("plain POD", train, test, **settings)
+    print(f"plain POD: trained in {record['train_seconds']:.0f} s, test {record['test']}")
+    return PideKernelOperator(
+        name="plain POD",
+        kind="kernel2d",
+        network=network,
+        x=x,
+        bound=PIDE_BALL_BOUND,
+        metadata={"g_bound": PIDE_G_BOUND, "train_seconds": record["train_seconds"]},
+    )
+
+
+def operator_row(operator, label: str, trained_on: str, f, g, k, quick: bool) -> dict:
+    """Errors, cost and the run-time check's record of one operator on one test set."""
     x = operator.x
+    inputs = (f, g) if operator.accepts_g else (f,)
+
+    def call(check: bool = False) -> np.ndarray:
+        return operator(*inputs, check=check)
+
+    k_hat = call()
+    errors = triangle_relative_l2(k_hat, k)
+    step = operator.check_stride  # the operator's own check: on every step-th point
+    residual = pide_relative_residual(
+        k_hat[:, ::step, ::step], f[:, ::step, ::step], x[::step], g[:, ::step]
+    )
+    repeats = 1 if quick else 3
+    seconds = median_seconds(call, repeats) / f.shape[0]
+    checked = median_seconds(lambda: call(check=True), repeats) / f.shape[0]
+    tolerance = operator.residual_tolerance
+    flagged = residual > tolerance
+    return {
+        "method": label,
+        "trained_on": trained_on,
+        "error_mean": float(errors.mean()),
+        "error_max": float(errors.max()),
+        "seconds": seconds,
+        "checked_seconds": checked,
+        "check_stride": step,
+        "flagged": float(flagged.mean()),
+        "missed": float(np.mean(~flagged & (errors > tolerance))),
+        "false_alarms": float(np.mean(flagged & (errors < tolerance / 2))),
+        "residual_over_error": [float(np.min(residual / errors)), float(np.max(residual / errors))],
+    }
+
+
+def main(quick: bool) -> None:
+    torch.set_num_threads(1)
+    warnings.simplefilter("ignore", UntrustedKernelWarning)  # counted in the table instead
+    paper_fit = load_pretrained("f_to_k_paper")
+    shipped = load_pretrained("f_to_k")
+    x = shipped.x
+    plain = train_plain(quick, x)
+    mixture = f"ball mixture ({shipped.metadata['data']['n_train']} kernels, g != 0 in part)"
     count = 4 if quick else 50
     refine_count = 2 if quick else 3
     levels = 2 if quick else 3
     rows = []
-    for family in ("paper", *PIDE_HELD_OUT_FAMILIES):
+    for family in FAMILIES:
         plants = plants_of(family, count)
         sample = plants(x, np.arange(count))
         start = time.perf_counter()
@@ -99,52 +191,35 @@ def main(quick: bool) -> None:
             "label_seconds": label_seconds,
             "load": os.getloadavg()[0],
         }
-        solver = solve_pide_kernel(f, x, g=g)
-        errors = triangle_relative_l2(solver, k)
-        rows.append(
-            {
-                **common,
-                "method": "solver (trapezoid, 101 points)",
-                "trained_on": "-",
-                "error_mean": float(errors.mean()),
-                "error_max": float(errors.max()),
-                "seconds": median_seconds(
-                    lambda f=f, g=g: solve_pide_kernel(f, x, g=g), 1 if quick else 3
-                )
-                / f.shape[0],
-                **dict.fromkeys(CHECK_FIELDS),
-            }
-        )
-        if np.any(g != 0):
-            continue
-        k_hat = operator(f, check=False)
-        errors = triangle_relative_l2(k_hat, k)
-        step = operator.check_stride  # the operator's own check: on every step-th point
-        residual = pide_relative_residual(k_hat[:, ::step, ::step], f[:, ::step, ::step], x[::step])
         repeats = 1 if quick else 3
-        seconds = median_seconds(lambda f=f: operator(f, check=False), repeats) / f.shape[0]
-        checked = median_seconds(lambda f=f: operator(f), repeats) / f.shape[0]
-        tolerance = operator.residual_tolerance
-        flagged = residual > tolerance
-        rows.append(
-            {
-                **common,
-                "method": "f_to_k (shipped)",
-                "trained_on": "paper family (900 kernels, g = 0)",
-                "error_mean": float(errors.mean()),
-                "error_max": float(errors.max()),
-                "seconds": seconds,
-                "checked_seconds": checked,
-                "check_stride": step,
-                "flagged": float(flagged.mean()),
-                "missed": float(np.mean(~flagged & (errors > tolerance))),
-                "false_alarms": float(np.mean(flagged & (errors < tolerance / 2))),
-                "residual_over_error": [
-                    float(np.min(residual / errors)),
-                    float(np.max(residual / errors)),
-                ],
-            }
-        )
+        for method, solve in (
+            ("solver (trapezoid, 101 points)", lambda f=f, g=g: solve_pide_kernel(f, x, g=g)),
+            ("coarse guess (Romberg 26/51 points)", lambda f=f, g=g: coarse_pide_kernel(f, x, g)),
+            (
+                "coarse guess (trapezoid 26 points)",
+                lambda f=f, g=g: coarse_pide_kernel(f, x, g, levels=1),
+            ),
+        ):
+            errors = triangle_relative_l2(solve(), k)
+            rows.append(
+                {
+                    **common,
+                    "method": method,
+                    "trained_on": "-",
+                    "error_mean": float(errors.mean()),
+                    "error_max": float(errors.max()),
+                    "seconds": median_seconds(solve, repeats) / f.shape[0],
+                    **dict.fromkeys(CHECK_FIELDS),
+                }
+            )
+        learned = [
+            (shipped, "f_to_k (coarse correction)", mixture),
+            (plain, "plain POD (same inputs)", mixture),
+        ]
+        if not np.any(g != 0):
+            learned.insert(0, (paper_fit, "f_to_k_paper", "paper family (900 kernels, g = 0)"))
+        for operator, label, trained_on in learned:
+            rows.append({**common, **operator_row(operator, label, trained_on, f, g, k, quick)})
     print_table(rows)
     print("written to", write_results("pide_ball", rows, quick))
 

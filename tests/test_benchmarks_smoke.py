@@ -94,7 +94,7 @@ def test_reaction_diffusion_design_comparison_quick_run() -> None:
 def test_operator_benchmark_quick_run() -> None:
     run_quick("bench_operators.py")
     rows = quick_record("operators")["rows"]
-    assert {row["operator"] for row in rows} == {"beta_to_k_paper", "feedback_law", "f_to_k"}
+    assert {row["operator"] for row in rows} == {"beta_to_k_paper", "feedback_law", "f_to_k_paper"}
     for row in rows:
         assert row["network_cpu_s"] > 0 and row["trapezoid_s"] > 0 and row["richardson_s"] > 0
         assert row["richardson_error"] < row["trapezoid_error"]
@@ -106,7 +106,11 @@ def test_operator_benchmark_quick_run() -> None:
 def test_training_benchmark_quick_run() -> None:
     run_quick("bench_training.py")
     record = quick_record("training")
-    assert {row["operator"] for row in record["rows"]} == {"beta_to_k", "feedback_law", "f_to_k"}
+    assert {row["operator"] for row in record["rows"]} == {
+        "beta_to_k",
+        "feedback_law",
+        "f_to_k_paper",
+    }
     assert all(row["label_seconds"] > 0 for row in record["rows"])
     assert "load average" in record["machine"]
 
