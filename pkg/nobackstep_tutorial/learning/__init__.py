@@ -14,13 +14,16 @@ Three layers:
    :mod:`~nobackstep_tutorial.learning.kernel_deeponet`,
    :mod:`~nobackstep_tutorial.learning.pod_networks`,
    :mod:`~nobackstep_tutorial.learning.feedback_networks`,
-   :mod:`~nobackstep_tutorial.learning.bilinear_feedback`.
+   :mod:`~nobackstep_tutorial.learning.bilinear_feedback`,
+   :mod:`~nobackstep_tutorial.learning.correction_networks`,
+   :mod:`~nobackstep_tutorial.learning.pide_correction_networks`.
 3. **The learned maps**, one module each, named after the map, holding its data, recipe and
    trainer: :mod:`~nobackstep_tutorial.learning.beta_to_k`,
    :mod:`~nobackstep_tutorial.learning.feedback_law` (with its data sets in
    :mod:`~nobackstep_tutorial.learning.feedback_data`),
-   :mod:`~nobackstep_tutorial.learning.f_to_k`,
-   :mod:`~nobackstep_tutorial.learning.lambda_to_k`.
+   :mod:`~nobackstep_tutorial.learning.f_to_k` (the paper-family PIDE operator
+   ``f_to_k_paper``), :mod:`~nobackstep_tutorial.learning.f_to_k_ball` (the whole-ball
+   ``f_to_k``), :mod:`~nobackstep_tutorial.learning.lambda_to_k`.
 
 The imports run one way: the architectures use ``networks`` only (they never import the
 registry); ``pretrained`` imports the architectures to list them in its registry; a learned
