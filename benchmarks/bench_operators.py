@@ -118,7 +118,7 @@ def _batched(values) -> np.ndarray:
     return np.atleast_1d(np.asarray(values, dtype=np.float64))
 
 
-OPERATORS = ("beta_to_k_paper", "feedback_law", "f_to_k")
+OPERATORS = ("beta_to_k_paper", "feedback_law", "f_to_k_paper")
 
 
 def operator_rows(quick: bool, names: tuple[str, ...] = OPERATORS) -> list[dict]:

@@ -21,7 +21,7 @@ Each row is one operator and one target:
   is measured on the smooth test states of Chapter 5. The kernel operator here is the
   paper-family recipe of the ``beta_to_k`` rows (the shipped law composes the whole-ball
   ``beta_to_k``, whose training time its metadata records).
-* ``f_to_k``: a one-shot fit (principal components, a polynomial branch and a POD trunk),
+* ``f_to_k_paper``: a one-shot fit (principal components, a polynomial branch and a POD trunk),
   so the time to any target it reaches is the fit time.
 
 Results go to ``benchmarks/results/training.json``.
@@ -48,7 +48,7 @@ from nobackstep_tutorial.learning.feedback_law import evaluate_on_test_sets
 STRETCH = 1e-3
 # The paper's test errors as relative L2 errors: beta -> k as reported; the feedback law's and
 # the PIDE kernel's mean-squared errors 3.3e-2 and 1.8e-3 converted (Chapters 5 and 6).
-PAPER_TEST_ERROR = {"beta_to_k": 5e-3, "feedback_law": 7.2e-3, "f_to_k": 2e-2}
+PAPER_TEST_ERROR = {"beta_to_k": 5e-3, "feedback_law": 7.2e-3, "f_to_k_paper": 2e-2}
 
 
 def _row(
@@ -146,24 +146,25 @@ def feedback_law_rows(shipped: dict) -> list[dict]:
 
 
 def pide_operator_rows(quick: bool) -> list[dict]:
-    """The one-shot fit of ``f_to_k`` on freshly made sixth-order labels."""
+    """The one-shot fit of ``f_to_k_paper`` on freshly made sixth-order labels."""
     start = time.perf_counter()
     data = make_dataset(n_samples=100, n=21) if quick else make_dataset()
     data_seconds = time.perf_counter() - start
     train, test = data.split(90 if quick else N_TRAIN)
     _, record = run_design(SHIPPED_DESIGN, train, test)
     error = record["test"]["k"]
-    print(f"f_to_k: {error:.2e} in {record['train_seconds']:.1f} s, labels {data_seconds:.1f} s")
+    seconds = record["train_seconds"]
+    print(f"f_to_k_paper: {error:.2e} in {seconds:.1f} s, labels {data_seconds:.1f} s")
     return [
         _row(
-            "f_to_k",
+            "f_to_k_paper",
             SHIPPED_DESIGN,
             target,
             record["train_seconds"] if error <= target else None,
             data_seconds,
             error,
         )
-        for target in (PAPER_TEST_ERROR["f_to_k"], STRETCH)
+        for target in (PAPER_TEST_ERROR["f_to_k_paper"], STRETCH)
     ]
 
 
