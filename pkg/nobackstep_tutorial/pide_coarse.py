@@ -29,11 +29,11 @@ from numpy.typing import ArrayLike
 from .grids import FloatArray, check_grid
 from .pide import MIN_POINTS, richardson_pide_kernel, solve_pide_kernel
 
-#: Default coarsening of the guess: 26 of 101 points.
+#: The coarse guess uses every fourth grid point by default (26 of 101).
 COARSE_STRIDE = 4
-#: Default levels of the coarse solve: Romberg on the 26- and 51-point grids.
+#: The coarse solve extrapolates from two grids by default (Romberg on 26 and 51 points).
 COARSE_LEVELS = 2
-#: Default degree of the local Lagrange interpolation.
+#: The local Lagrange interpolation has degree 5 by default.
 INTERPOLATION_DEGREE = 5
 
 
@@ -129,7 +129,7 @@ def triangle_interpolation_matrix(
         Points of the fine grid ``np.linspace(0, 1, n)``.
     stride : int
         The coarse grid is every ``stride``-th point; ``n - 1`` must be a multiple of it and
-        leave at least :data:`~nobackstep_tutorial.pide.MIN_POINTS` coarse points.
+        leave at least five coarse points (``nobackstep_tutorial.pide.MIN_POINTS``).
     degree : int
         Degree of the local Lagrange interpolation (at least 1).
 
