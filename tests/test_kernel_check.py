@@ -17,6 +17,7 @@ from nobackstep_tutorial import (
     small_gain_abscissa,
     solve_kernel,
 )
+from nobackstep_tutorial.kernel_check import apply_policy
 from nobackstep_tutorial.learning.pretrained import LearnedOperator
 
 X = np.linspace(0.0, 1.0, 201)
@@ -108,6 +109,32 @@ def test_fallback_returns_the_solvers_kernel_for_flagged_plants_only() -> None:
     assert np.array_equal(answer[1], -beta[1])
     with pytest.raises(ValueError, match="failed the run-time check"):
         operator(FirstTerm())(beta, policy="raise")
+
+
+def test_apply_policy_warns_replaces_or_raises_and_names_the_fallback() -> None:
+    answers = np.arange(6.0).reshape(3, 2)
+    calls: list[int] = []
+
+    def exact() -> np.ndarray:
+        calls.append(1)
+        return np.full((1, 2), -1.0)
+
+    rule = {"replacement": "the exact ones", "noun": "rows"}
+    with pytest.warns(
+        UntrustedKernelWarning,
+        match="row 1 failed; do not use these rows.*returns the exact ones instead",
+    ):
+        kept = apply_policy("row 1 failed", "warn", answers, np.array([1]), exact, **rule)
+    assert kept is answers and not calls
+    with pytest.warns(UntrustedKernelWarning, match="returned the exact ones for them"):
+        fixed = apply_policy("row 1 failed", "fallback", answers, np.array([1]), exact, **rule)
+    assert np.array_equal(fixed[1], [-1.0, -1.0]) and np.array_equal(fixed[[0, 2]], answers[[0, 2]])
+    assert np.array_equal(answers, np.arange(6.0).reshape(3, 2))  # the input is not modified
+    with pytest.raises(ValueError, match=r"^row 1 failed$"):
+        apply_policy("row 1 failed", "raise", answers, np.array([1]), exact, **rule)
+    with pytest.raises(ValueError, match="policy must be one of"):
+        apply_policy("row 1 failed", "ignore", answers, np.array([1]), exact, **rule)
+    assert len(calls) == 1
 
 
 def test_bad_check_and_policy_values_raise() -> None:

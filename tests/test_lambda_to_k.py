@@ -17,12 +17,12 @@ from nobackstep_tutorial import (
     solve_rd_kernel,
     triangle_relative_l2,
 )
+from nobackstep_tutorial.kernel_check import UntrustedKernelWarning
 from nobackstep_tutorial.learning import lambda_to_k as lk
 from nobackstep_tutorial.learning.pod_networks import LambdaPodNet
 from nobackstep_tutorial.learning.pretrained import (
     LearnedOperator,
     OutOfDistributionWarning,
-    UntrustedKernelWarning,
     save_pretrained,
 )
 
@@ -131,7 +131,7 @@ def test_check_warns_on_a_wrong_kernel_and_falls_back(tiny_data) -> None:
     with pytest.warns(UntrustedKernelWarning, match="1 of 3"):
         kept = lk.check_rd_kernels("tiny", lam, wrong, X, "warn")
     assert np.array_equal(kept, wrong)
-    with pytest.warns(UntrustedKernelWarning, match="replaced"):
+    with pytest.warns(UntrustedKernelWarning, match="returned the solver's kernel"):
         fixed = lk.check_rd_kernels("tiny", lam, wrong, X, "fallback")
     assert np.array_equal(fixed[1], exact[1]) and np.array_equal(fixed[0], wrong[0])
 

@@ -28,6 +28,8 @@ plain NumPy: it checks any kernel, learned or not.
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +39,10 @@ from .grids import FloatArray, check_grid, convolve, trapezoid_weights
 
 #: The default tolerance of the estimated relative L2 error.
 DEFAULT_TOLERANCE = 2e-2
+
+#: What a learned operator may do with answers that fail their run-time check
+#: (:func:`apply_policy`).
+POLICIES: tuple[str, ...] = ("warn", "fallback", "raise")
 
 
 class UntrustedKernelWarning(UserWarning):
@@ -139,3 +145,68 @@ def check_kernels(
         certified_rate=rate,
         tolerance=float(tolerance),
     )
+
+
+def apply_policy(
+    message: str,
+    policy: str,
+    output: np.ndarray,
+    flagged: np.ndarray,
+    exact: Callable[[], np.ndarray],
+    *,
+    replacement: str,
+    noun: str,
+    stacklevel: int = 2,
+) -> np.ndarray:
+    """Act on the answers that failed their run-time check, as ``policy`` says.
+
+    One rule for every learned operator of the package (kernels, composed feedback laws,
+    PIDE and reaction-diffusion kernels): ``"raise"`` raises, ``"fallback"`` replaces the
+    failed answers by the exact method's and warns that it did, ``"warn"`` warns and returns
+    the answers as they are, naming the fallback.
+
+    Parameters
+    ----------
+    message : str
+        What failed, with the measured figures (the start of the warning or the error).
+    policy : {"warn", "fallback", "raise"}
+        What to do (see ``POLICIES``).
+    output : ndarray
+        The answers, batch first; not modified.
+    flagged : ndarray
+        Index (integer or boolean) of the failed answers in ``output``.
+    exact : callable
+        ``exact()`` returns the replacements of ``output[flagged]``; called for
+        ``"fallback"`` only.
+    replacement : str
+        Names the replacements in the message, e.g. ``"the solver's kernel (solve_kernel)"``.
+    noun : str
+        What ``output`` holds, plural (``"kernels"``, ``"controls"``).
+    stacklevel : int
+        The warning's stack level, counted from the caller of this function.
+
+    Returns
+    -------
+    ndarray
+        ``output`` itself, or a copy with the failed answers replaced.
+
+    Raises
+    ------
+    ValueError
+        For an unknown policy, or with the message for ``policy="raise"``.
+    """
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+    if policy == "raise":
+        raise ValueError(message)
+    if policy == "fallback":
+        output = output.copy()
+        output[flagged] = exact()
+        message += f"; returned {replacement} for them"
+    else:
+        message += (
+            f"; do not use these {noun} without checking them: policy='fallback' returns "
+            f"{replacement} instead"
+        )
+    warnings.warn(message, UntrustedKernelWarning, stacklevel=stacklevel + 1)
+    return output

@@ -18,7 +18,6 @@ states for one plant costs one kernel evaluation more).
 
 from __future__ import annotations
 
-import warnings
 from collections import OrderedDict
 
 import numpy as np
@@ -26,7 +25,7 @@ import torch
 
 from ..feedback import feedback_law
 from ..grids import FloatArray
-from ..kernel_check import UntrustedKernelWarning, check_kernels
+from ..kernel_check import apply_policy, check_kernels
 from .feedback_networks import KernelQuadratureFeedback
 
 
@@ -85,19 +84,16 @@ def review_composed_law(
         f"check, {int(pairs.sum())} of {len(beta)} control(s) affected (worst: "
         f"{verdicts[worst][2]})"
     )
-    if policy == "raise":
-        raise ValueError(message)
-    if policy == "fallback":
-        output = output.copy()
-        output[pairs] = feedback_law(beta[pairs], u[pairs], x)
-        message += "; returned the exact law's controls (solve_kernel, richardson) for them"
-    else:
-        message += (
-            "; do not use these controls without checking them: policy='fallback' returns "
-            "the exact law's instead"
-        )
-    warnings.warn(message, UntrustedKernelWarning, stacklevel=4)
-    return output
+    return apply_policy(
+        message,
+        policy,
+        output,
+        pairs,
+        lambda: feedback_law(beta[pairs], u[pairs], x),
+        replacement="the exact law's controls (solve_kernel, richardson)",
+        noun="controls",
+        stacklevel=4,
+    )
 
 
 # verdicts kept per network: (plant bytes, tolerance) -> (trusted, eta, description)

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import os
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,14 +40,14 @@ import torch
 from torch import nn
 
 from ..grids import FloatArray
-from ..kernel_check import UntrustedKernelWarning
+from ..kernel_check import POLICIES, apply_policy
 from ..rd_data import RD_BOUND, RdKernelData, rd_kernel_dataset
 from ..rd_stability import rd_certify
 from ..reaction_diffusion import solve_rd_kernel
 from .fit import TrainingHistory, train_network
 from .metrics import triangle_relative_l2
 from .pod_networks import LambdaPodNet
-from .pretrained import POLICIES, count_parameters, save_pretrained
+from .pretrained import count_parameters, save_pretrained
 
 GRID_POINTS = 101
 N_TRAIN, N_TEST, N_HELD_OUT = 2000, 200, 200
@@ -261,19 +260,21 @@ def check_rd_kernels(
     if failed.size == 0:
         return kernels
     worst = float(decision.perturbation[failed].max())
-    action = "replaced by the solver's" if policy == "fallback" else "returned as they are"
     message = (
         f"{name}: {failed.size} of {decision.certified.size} kernel(s) fail the stability "
         f"certificate (perturbation up to {worst:.3g}, the target's decay rate is "
         f"{np.pi**2:.3g})"
     )
-    if policy == "raise":
-        raise ValueError(message)
-    warnings.warn(f"{message}; {action}", UntrustedKernelWarning, stacklevel=4)
-    if policy == "fallback":
-        kernels = kernels.copy()
-        kernels[failed] = solve_rd_kernel(lam[failed], x)
-    return kernels
+    return apply_policy(
+        message,
+        policy,
+        kernels,
+        failed,
+        lambda: solve_rd_kernel(lam[failed], x),
+        replacement="the solver's kernel (solve_rd_kernel)",
+        noun="kernels",
+        stacklevel=4,
+    )
 
 
 def train_lambda_to_k(data_dir: Path | None = None) -> Path:

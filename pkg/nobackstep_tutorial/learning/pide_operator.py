@@ -17,16 +17,15 @@ answers themselves.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..kernel_check import UntrustedKernelWarning
+from ..kernel_check import POLICIES, apply_policy
 from ..pide import solve_pide_kernel
 from ..pide_check import pide_relative_residual
-from .pretrained import POLICIES, LearnedOperator
+from .pretrained import LearnedOperator
 
 #: The relative residual above which a learned kernel is reported. It is the accuracy target
 #: for f -> k on the held-out families (2e-2); the residual estimates the relative L2 error.
@@ -154,13 +153,13 @@ class PideKernelOperator(LearnedOperator):
             "and a feedback law built on it may lose the stability that Theorem 4 guarantees "
             "only for small kernel errors"
         )
-        if policy == "raise":
-            raise ValueError(message)
-        if policy == "fallback":
-            output = output.copy()
-            output[failing] = solve_pide_kernel(f[failing], self.x, g=g[failing])
-            message += "; returned the solver's kernel (solve_pide_kernel) for them"
-        else:
-            message += ". Use policy='fallback' for the solver's kernel"
-        warnings.warn(message, UntrustedKernelWarning, stacklevel=3)
-        return output
+        return apply_policy(
+            message,
+            policy,
+            output,
+            failing,
+            lambda: solve_pide_kernel(f[failing], self.x, g=g[failing]),
+            replacement="the solver's kernel (solve_pide_kernel)",
+            noun="kernels",
+            stacklevel=3,
+        )

@@ -30,7 +30,12 @@ from numpy.typing import ArrayLike
 
 from .. import resources
 from ..grids import FloatArray, check_grid
-from ..kernel_check import DEFAULT_TOLERANCE, UntrustedKernelWarning, check_kernels
+from ..kernel_check import (
+    DEFAULT_TOLERANCE,
+    POLICIES,
+    apply_policy,
+    check_kernels,
+)
 from ..kernels import solve_kernel
 from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
 from .correction_networks import CoarseCorrectionONet
@@ -81,8 +86,6 @@ DEFINITION_FIELDS: tuple[str, ...] = (
 # Fields that LearnedOperator consults when present: covered by definition_sha256 only where
 # a record has them (so that records written before them keep their checksums).
 OPTIONAL_DEFINITION_FIELDS: tuple[str, ...] = ("check_tolerance",)
-#: What a kernel operator does with an answer that fails its run-time check.
-POLICIES: tuple[str, ...] = ("warn", "fallback", "raise")
 # The fields of NAME.json that become the LearnedOperator's attributes or build its network;
 # the rest of the record is its metadata.
 OPERATOR_FIELDS: tuple[str, ...] = (
@@ -396,19 +399,16 @@ class LearnedOperator:
             f"{self.name}: {flagged.size} of {len(beta)} kernel(s) failed the run-time check "
             f"(worst: plant {worst}, {result.describe(worst)})"
         )
-        if policy == "raise":
-            raise ValueError(message)
-        if policy == "fallback":
-            output = output.copy()
-            output[flagged] = solve_kernel(beta[flagged], self.x, "richardson")
-            message += "; returned the solver's kernel (solve_kernel, richardson) for them"
-        else:
-            message += (
-                "; do not use these kernels without checking them: policy='fallback' returns "
-                "the solver's kernel instead"
-            )
-        warnings.warn(message, UntrustedKernelWarning, stacklevel=3)
-        return output
+        return apply_policy(
+            message,
+            policy,
+            output,
+            flagged,
+            lambda: solve_kernel(beta[flagged], self.x, "richardson"),
+            replacement="the solver's kernel (solve_kernel, richardson)",
+            noun="kernels",
+            stacklevel=3,
+        )
 
 
 def save_pretrained(
