@@ -102,6 +102,36 @@ def _weighted_norm(matrix: FloatArray, weights: FloatArray) -> float:
     return float(np.sqrt(max(np.linalg.eigvalsh(scaled.T @ scaled)[-1], 0.0)))
 
 
+def _certificate_inputs(
+    function: str, lam: ArrayLike, kernel_hat: ArrayLike, x: ArrayLike
+) -> tuple[FloatArray, float, FloatArray, FloatArray]:
+    """The checked grid, step, ``lam`` and ``kernel_hat`` of a certificate (any batch shape).
+
+    Raises
+    ------
+    ValueError
+        For a bad grid, more than ``MAX_CERTIFICATE_POINTS`` points (the certificate uses
+        dense matrices), or a ``lam`` or kernel that does not fit the grid or is not finite.
+    """
+    grid, h = check_grid(x, min_points=MIN_POINTS)
+    if grid.size > MAX_CERTIFICATE_POINTS:
+        raise ValueError(
+            f"{function} uses dense operator norms: at most {MAX_CERTIFICATE_POINTS} grid "
+            f"points, got {grid.size}"
+        )
+    return grid, h, check_lambda(lam, grid), check_triangle(kernel_hat, grid, "kernel_hat")
+
+
+def _grid_decay_rate(h: float) -> float:
+    """The target system's decay rate on the grid: Wirtinger's constant ``4 sin^2(pi h/2)/h^2``.
+
+    It is the smallest eigenvalue of the three-point Laplacian and lies below ``pi^2``, so a
+    certificate that compares with it is conservative for the discretized loop as well as
+    for the PDE.
+    """
+    return float(4.0 * np.sin(0.5 * np.pi * h) ** 2 / h**2)
+
+
 def rd_certificate(
     lam: ArrayLike, kernel_hat: ArrayLike, x: ArrayLike, *, boundary_tolerance: float = 1e-10
 ) -> RdCertificate:
@@ -127,14 +157,7 @@ def rd_certificate(
     ValueError
         For a bad grid, mismatched or non-finite arrays, or more than 1001 points.
     """
-    grid, h = check_grid(x, min_points=MIN_POINTS)
-    if grid.size > MAX_CERTIFICATE_POINTS:
-        raise ValueError(
-            f"rd_certificate uses dense operator norms: at most {MAX_CERTIFICATE_POINTS} grid "
-            f"points, got {grid.size}"
-        )
-    values = check_lambda(lam, grid)
-    k_hat = check_triangle(kernel_hat, grid, "kernel_hat")
+    grid, h, values, k_hat = _certificate_inputs("rd_certificate", lam, kernel_hat, x)
     if values.ndim != 1 or k_hat.ndim != 2:
         raise ValueError("rd_certificate takes one lam (n,) and one kernel (n, n)")
     residual = rd_kernel_residual(k_hat, values, grid)
@@ -146,10 +169,7 @@ def rd_certificate(
     bound = float(residual.diagonal_sup + residual.interior_l2) * inverse_norm
     boundary = float(np.max(np.abs(k_hat[:, 0])))
     scale = max(float(np.max(np.abs(k_hat))), 1.0)
-    # Wirtinger's constant of the grid, 4 sin^2(pi h / 2) / h^2 < pi^2: the smallest eigenvalue
-    # of the three-point Laplacian, so the certificate is conservative for the discretized
-    # loop as well as for the PDE.
-    rate = 4.0 * np.sin(0.5 * np.pi * h) ** 2 / h**2 - perturbation
+    rate = _grid_decay_rate(h) - perturbation
     if rate <= 0 or boundary > boundary_tolerance * scale:
         rate = -np.inf
     return RdCertificate(
@@ -241,21 +261,15 @@ def rd_certify(
     ValueError
         For a bad grid, mismatched or non-finite arrays, or more than 1001 points.
     """
-    grid, h = check_grid(x, min_points=MIN_POINTS)
-    if grid.size > MAX_CERTIFICATE_POINTS:
-        raise ValueError(
-            f"rd_certify uses dense matrices: at most {MAX_CERTIFICATE_POINTS} grid points, "
-            f"got {grid.size}"
-        )
-    values = np.atleast_2d(check_lambda(lam, grid))
-    k_hat = check_triangle(kernel_hat, grid, "kernel_hat")
+    grid, h, values, k_hat = _certificate_inputs("rd_certify", lam, kernel_hat, x)
+    values = np.atleast_2d(values)
     k_hat = k_hat[None] if k_hat.ndim == 2 else k_hat
     if values.ndim != 2 or k_hat.ndim != 3 or values.shape[0] != k_hat.shape[0]:
         raise ValueError(
             f"lam (batch, n) and kernel_hat (batch, n, n) must match, got {values.shape} "
             f"and {k_hat.shape}"
         )
-    threshold = float(4.0 * np.sin(0.5 * np.pi * h) ** 2 / h**2)
+    threshold = _grid_decay_rate(h)
     root = np.sqrt(trapezoid_weights(grid.size, h))
     perturbation = np.empty(values.shape[0])
     exact = np.zeros(values.shape[0], dtype=bool)
