@@ -10,7 +10,7 @@ of the trapezoid solver on 101 and 201 points,
 networks that Chapter 6 compares (``benchmarks/compare_pide_ball.py``), both
 :class:`~nobackstep_tutorial.learning.pide_correction_networks.PideCorrectionNet`: the
 correction of a coarse solve (shipped) and a plain POD network on the same inputs. Both are
-trained by :func:`~nobackstep_tutorial.learning.fit.train_network` on the relative L2 error of
+trained by :func:`~nobackstep_tutorial.learning.fit.train_cosine_lbfgs` on the relative L2 error of
 the kernel, computed in the output's orthonormal POD basis.
 """
 
@@ -27,7 +27,7 @@ import torch
 
 from ..grids import FloatArray
 from ..pide_ball import PIDE_BALL_BOUND, PIDE_G_BOUND, pide_ball_functions, pide_kernel_labels
-from .fit import TrainingHistory, train_network
+from .fit import TrainingHistory, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pide_correction_networks import PideCorrectionNet
 from .pretrained import count_parameters, save_pretrained
@@ -139,21 +139,16 @@ def train_ball_design(
         error = ((model.branch(a) - c) * model.output_scale).norm(dim=1) * w
         return (error**2).mean()
 
-    return train_network(
+    return train_cosine_lbfgs(
         network,
         loss,
         data,
         steps=adam_steps,
         batch_size=batch_size,
-        sampling="replacement",
         lr=learning_rate,
-        schedule="cosine",
-        warmup_steps=max(1, adam_steps // 20),
         final_lr_fraction=final_lr_fraction,
         seed=seed,
-        lbfgs_rounds=1 if lbfgs_steps else 0,
-        lbfgs_iterations=lbfgs_steps,
-        lbfgs_tolerance=(1e-14, 1e-16),
+        lbfgs_steps=lbfgs_steps,
         max_seconds=max_seconds,
         progress=progress,
         description="(g, f) -> k",

@@ -17,6 +17,7 @@ plants when they have the same number of them: only the states differ.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -233,22 +234,15 @@ def fit_feedback_law(
         def monitor(model: nn.Module) -> float:
             return relative_l2(predict(model, *monitored), data.U[pairs])
 
-    return train_network(
+    return _train_one_cycle(
         network,
         kernel_loss if supervision == "kernel" else control_loss,
-        (
-            torch.as_tensor(data.plant),
-            torch.as_tensor(data.u, dtype=torch.float32),
-            torch.as_tensor(data.U, dtype=torch.float32),
-            torch.as_tensor(1.0 / scale, dtype=torch.float32),
-        ),
+        data,
+        1.0 / scale,
         epochs=epochs,
         batch_size=batch_size,
         lr=lr,
         weight_decay=weight_decay,
-        schedule="onecycle",
-        warmup_fraction=0.1,
-        final_lr_fraction=1.0 / (25.0 * 1e4),
         seed=seed,
         threads=threads,
         max_seconds=max_seconds,
@@ -303,26 +297,69 @@ def fit_omega(
     def loss(model, plant, u, target, weight) -> torch.Tensor:
         return torch.mean(((model(kernels[plant], u) - target) * weight) ** 2)
 
-    return train_network(
+    return _train_one_cycle(
         omega,
+        loss,
+        data,
+        1.0 / kernel_norms[data.plant],
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        threads=threads,
+        max_seconds=max_seconds,
+        progress=progress,
+        description="Omega_hat",
+    )
+
+
+def _train_one_cycle(
+    network: nn.Module,
+    loss: Callable[..., torch.Tensor],
+    data: FeedbackDataset,
+    weight: np.ndarray,
+    *,
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    seed: int,
+    threads: int,
+    max_seconds: float | None,
+    progress: bool | None,
+    description: str,
+    weight_decay: float = 0.0,
+    eval_fn: Callable[[nn.Module], float] | None = None,
+    eval_every: int = 0,
+) -> TrainingHistory:
+    """The schedule of the feedback trainers: Adam over ``epochs`` passes, one-cycle rate.
+
+    ``loss(model, plant, u, U, weight)`` sees the batch's plant indices, states, controls
+    and per-pair weights (``weight``, one per pair of ``data``); the rate warms up over the
+    first tenth of the steps and decays by a cosine to ``lr / 25 / 10^4``.
+    """
+    return train_network(
+        network,
         loss,
         (
             torch.as_tensor(data.plant),
             torch.as_tensor(data.u, dtype=torch.float32),
             torch.as_tensor(data.U, dtype=torch.float32),
-            torch.as_tensor(1.0 / kernel_norms[data.plant], dtype=torch.float32),
+            torch.as_tensor(weight, dtype=torch.float32),
         ),
         epochs=epochs,
         batch_size=batch_size,
         lr=lr,
+        weight_decay=weight_decay,
         schedule="onecycle",
         warmup_fraction=0.1,
         final_lr_fraction=1.0 / (25.0 * 1e4),
         seed=seed,
         threads=threads,
         max_seconds=max_seconds,
+        eval_fn=eval_fn,
+        eval_every=eval_every,
         progress=progress,
-        description="Omega_hat",
+        description=description,
     )
 
 

@@ -368,6 +368,53 @@ def train_network(
         torch.set_num_threads(previous_threads)
 
 
+def train_cosine_lbfgs(
+    model: nn.Module,
+    loss_fn: Callable[..., torch.Tensor],
+    data: Sequence[torch.Tensor],
+    *,
+    steps: int,
+    batch_size: int,
+    lr: float,
+    final_lr_fraction: float,
+    seed: int,
+    lbfgs_steps: int,
+    description: str,
+    progress: bool | None = None,
+    max_seconds: float | None = None,
+    threads: int | None = None,
+) -> TrainingHistory:
+    """The recipe of the coarse-correction POD networks (``f_to_k``, ``lambda_to_k``).
+
+    :func:`train_network` with ``steps`` Adam steps on batches drawn with replacement, the
+    rate warming up over the first twentieth of the steps and then decaying by a cosine to
+    ``final_lr_fraction`` of ``lr``, and one round of ``lbfgs_steps`` full-batch L-BFGS
+    iterations (none when ``lbfgs_steps`` is 0) with tolerances ``(1e-14, 1e-16)``: their
+    losses are small and smooth, so L-BFGS stops on its iteration count rather than early.
+    The other arguments are :func:`train_network`'s.
+    """
+    return train_network(
+        model,
+        loss_fn,
+        data,
+        steps=steps,
+        batch_size=batch_size,
+        sampling="replacement",
+        lr=lr,
+        schedule="cosine",
+        warmup_steps=max(1, steps // 20),
+        final_lr_fraction=final_lr_fraction,
+        seed=seed,
+        lbfgs_rounds=1 if lbfgs_steps else 0,
+        lbfgs_iterations=lbfgs_steps,
+        lbfgs_tolerance=(1e-14, 1e-16),
+        max_seconds=max_seconds,
+        progress=progress,
+        description=description,
+        threads=threads,
+    )
+
+
 @dataclass
 class _Loop:
     """The state of one run of :func:`train_network` (arguments already checked)."""

@@ -44,7 +44,7 @@ from ..kernel_check import POLICIES, apply_policy
 from ..rd_data import RD_BOUND, RdKernelData, rd_kernel_dataset
 from ..rd_stability import rd_certify
 from ..reaction_diffusion import solve_rd_kernel
-from .fit import TrainingHistory, train_network
+from .fit import TrainingHistory, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pod_networks import LambdaPodNet
 from .pretrained import count_parameters, save_pretrained
@@ -134,7 +134,7 @@ def train_design(
     error of its POD part); the learning rate warms up over the first twentieth of the
     steps and decays by a cosine to ``final_lr_fraction`` of its peak, and ``lbfgs_steps``
     iterations of full-batch L-BFGS finish
-    (:func:`~nobackstep_tutorial.learning.fit.train_network`).
+    (:func:`~nobackstep_tutorial.learning.fit.train_cosine_lbfgs`).
     """
     if not (isinstance(adam_steps, int) and adam_steps >= 1):
         raise ValueError(f"adam_steps must be a positive integer, got {adam_steps!r}")
@@ -148,21 +148,16 @@ def train_design(
         error = ((model.branch(a) - c) * model.output_scale).norm(dim=1) / size
         return (error**2).mean()
 
-    return train_network(
+    return train_cosine_lbfgs(
         network,
         loss,
         tuple(torch.as_tensor(v, dtype=dtype) for v in (inputs, coefficients, norms)),
         steps=adam_steps,
         batch_size=batch_size,
-        sampling="replacement",
         lr=learning_rate,
-        schedule="cosine",
-        warmup_steps=max(1, adam_steps // 20),
         final_lr_fraction=final_lr_fraction,
         seed=seed,
-        lbfgs_rounds=1 if lbfgs_steps else 0,
-        lbfgs_iterations=lbfgs_steps,
-        lbfgs_tolerance=(1e-14, 1e-16),
+        lbfgs_steps=lbfgs_steps,
         progress=progress,
         description="lam -> k",
         threads=1,
