@@ -34,7 +34,7 @@ from ..plants import pide_f
 from .fit import TrainingHistory, progress_bar, train_network
 from .metrics import triangle_relative_l2
 from .pod_networks import PcaPodNet
-from .pretrained import ARCHITECTURES, count_parameters, save_pretrained
+from .pretrained import ARCHITECTURES, count_parameters, save_pretrained, training_facts
 
 GRID_POINTS = 101
 GAMMA_RANGE = (3.0, 6.0)
@@ -348,11 +348,7 @@ def train_f_to_k_paper(data_dir: Path | None = None) -> Path:
             "n_test": N_TEST,
             "labels": "Romberg extrapolation of the trapezoid solver on 101, 201, 401 points",
         },
-        "seed": 0,
-        "torch_version": torch.__version__,
-        "device": "cpu",
-        "torch_threads": torch.get_num_threads(),
-        "load": record["load"],
+        **training_facts(record["load"]),
     }
     return save_pretrained(
         "f_to_k_paper",

@@ -30,7 +30,7 @@ from ..pide_ball import PIDE_BALL_BOUND, PIDE_G_BOUND, pide_ball_functions, pide
 from .fit import TrainingHistory, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pide_correction_networks import PideCorrectionNet
-from .pretrained import count_parameters, save_pretrained
+from .pretrained import count_parameters, save_pretrained, training_facts
 
 GRID_POINTS = 101
 N_TRAIN, N_TEST = 3000, 200
@@ -251,11 +251,7 @@ def train_f_to_k_ball(data_dir: Path | None = None) -> Path:
             "labels": "Romberg extrapolation of the trapezoid solver on 101 and 201 points",
         },
         "history": record["history"],
-        "seed": 0,
-        "torch_version": torch.__version__,
-        "device": "cpu",
-        "torch_threads": torch.get_num_threads(),
-        "load": record["load"],
+        **training_facts(record["load"]),
     }
     return save_pretrained(
         "f_to_k",

@@ -47,7 +47,7 @@ from ..reaction_diffusion import solve_rd_kernel
 from .fit import TrainingHistory, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pod_networks import LambdaPodNet
-from .pretrained import count_parameters, save_pretrained
+from .pretrained import count_parameters, save_pretrained, training_facts
 
 GRID_POINTS = 101
 N_TRAIN, N_TEST, N_HELD_OUT = 2000, 200, 200
@@ -297,11 +297,7 @@ def train_lambda_to_k(data_dir: Path | None = None) -> Path:
             "families": {"train": "training", "test": "training", "held_out": "held-out"},
             "bound": RD_BOUND,
         },
-        "seed": 0,
-        "torch_version": torch.__version__,
-        "device": "cpu",
-        "torch_threads": torch.get_num_threads(),
-        "load": record["load"],
+        **training_facts(record["load"]),
     }
     return save_pretrained(
         "lambda_to_k",

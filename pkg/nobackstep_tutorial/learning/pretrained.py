@@ -411,6 +411,31 @@ class LearnedOperator:
         )
 
 
+def training_facts(load: list[float], seed: int = 0) -> dict[str, Any]:
+    """The machine facts that close a trainer's metadata (the run can be judged by them).
+
+    Parameters
+    ----------
+    load : list of float
+        The load averages (``os.getloadavg()``) when the training ended.
+    seed : int
+        The training's seed.
+
+    Returns
+    -------
+    dict
+        ``seed``, ``torch_version``, ``device`` (``"cpu"``), ``torch_threads`` (torch's
+        threads now: the trainers set them before training) and ``load``.
+    """
+    return {
+        "seed": seed,
+        "torch_version": torch.__version__,
+        "device": "cpu",
+        "torch_threads": torch.get_num_threads(),
+        "load": list(load),
+    }
+
+
 def save_pretrained(
     name: str,
     network: torch.nn.Module,
