@@ -12,7 +12,7 @@ and :func:`train_f_to_k_paper` is ``python -m nobackstep_tutorial.train f_to_k_p
 ships the polynomial branch as ``f_to_k_paper`` (the paper-family fit; the whole-ball operator
 ``f_to_k`` is :mod:`~nobackstep_tutorial.learning.f_to_k_ball`'s). A polynomial part is
 fitted by least squares; an MLP part is trained by the package's one loop,
-:func:`~nobackstep_tutorial.learning.fit.train_network`.
+:func:`~nobackstep_tutorial.learning.fit.train_cosine_lbfgs`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from torch import nn
 from ..grids import FloatArray
 from ..pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from ..plants import pide_f
-from .fit import TrainingHistory, progress_bar, train_network
+from .fit import TrainingHistory, progress_bar, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pod_networks import PcaPodNet
 from .pretrained import ARCHITECTURES, count_parameters, save_pretrained, training_facts
@@ -204,7 +204,7 @@ def train_design(
     replacement, the learning rate warming up over the first twentieth of the steps and then
     decaying by a cosine to ``learning_rate / final_div_factor``, and ``lbfgs_steps``
     iterations of full-batch L-BFGS, all by
-    :func:`~nobackstep_tutorial.learning.fit.train_network`. The loss is the mean squared
+    :func:`~nobackstep_tutorial.learning.fit.train_cosine_lbfgs`. The loss is the mean squared
     relative L2 error of the kernels, computed in the orthonormal POD basis.
 
     Returns
@@ -228,21 +228,16 @@ def train_design(
     def loss(model: nn.Module, a: torch.Tensor, c: torch.Tensor, size: torch.Tensor):
         return _relative_coefficient_loss(model.branch(a), c, model.output_scale, size)
 
-    history = train_network(
+    history = train_cosine_lbfgs(
         network,
         loss,
         tuple(torch.as_tensor(v, dtype=dtype) for v in (inputs, targets, norms)),
         steps=adam_steps,
         batch_size=batch_size,
-        sampling="replacement",
         lr=learning_rate,
-        schedule="cosine",
-        warmup_steps=max(1, adam_steps // 20),
         final_lr_fraction=1.0 / final_div_factor,
         seed=seed,
-        lbfgs_rounds=1 if lbfgs_steps else 0,
-        lbfgs_iterations=lbfgs_steps,
-        lbfgs_tolerance=(1e-14, 1e-16),
+        lbfgs_steps=lbfgs_steps,
         progress=progress,
         description="f -> k",
     )

@@ -384,7 +384,7 @@ def train_cosine_lbfgs(
     max_seconds: float | None = None,
     threads: int | None = None,
 ) -> TrainingHistory:
-    """The recipe of the coarse-correction POD networks (``f_to_k``, ``lambda_to_k``).
+    """The recipe of the POD networks of the 2-D kernels (f_to_k, f_to_k_paper, lambda_to_k).
 
     :func:`train_network` with ``steps`` Adam steps on batches drawn with replacement, the
     rate warming up over the first twentieth of the steps and then decaying by a cosine to
