@@ -8,7 +8,7 @@ smooth states and closed-loop states, and merges its row into
 which Chapter 5 reads.
 
 The learners of ``LEARNERS`` run by default. The paper's network with a longer, fixed
-schedule (32,000 Adam steps, about 14 minutes of CPU time on one thread),
+schedule (the paper's 115,000 Adam steps, about 50 minutes of CPU time on one thread),
 ``--learner paper-net-long --data paper``, is the shipped ``feedback_law_paper``:
 ``--shipped`` evaluates that operator (written by
 ``python -m nobackstep_tutorial.train feedback_law_paper``) instead of training it again,

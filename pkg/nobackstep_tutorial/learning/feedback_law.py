@@ -65,16 +65,16 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "supervision": "kernel",
         "omega": {"epochs": 20, "batch_size": 100, "lr": 3e-3},
     },
-    # The paper's network with a longer schedule, outside the equal-budget comparison: the
+    # The paper's network with the paper's budget, outside the equal-budget comparison: the
     # paper trains it for about 20 minutes on a GPU (its notebook: 250 to 300 epochs of 450
-    # batches of 100, about 115,000 Adam steps). Here 64 epochs of 500 batches of 100,
-    # 32,000 steps, with the comparison's one-cycle schedule at the peak rate 3e-4, on one
-    # thread (about 13 s an epoch on the shared machine). At the comparison's peak rate 1e-3
-    # held over a schedule of 160 epochs the network collapsed after about 20 epochs (its
-    # training error went from 5e-2 to 1: a constant output). No time cap: the run does not
-    # depend on the machine's load and repeats bit for bit on the same machine and software
-    # (fit.py). The training error is monitored every 8 epochs.
-    "paper-net-long": {"epochs": 64, "batch_size": 100, "lr": 3e-4, "monitor_every": 8},
+    # batches of 100, about 115,000 Adam steps). Here 230 epochs of 500 batches of 100,
+    # 115,000 steps, with the comparison's one-cycle schedule at the peak rate 3e-4, on one
+    # thread (about 13 s of CPU time an epoch: about 50 minutes). At the comparison's peak
+    # rate 1e-3 held over a schedule of 160 epochs the network collapsed after about 20 epochs
+    # (its training error went from 5e-2 to 1: a constant output). No time cap: the run does
+    # not depend on the machine's load and repeats bit for bit on the same machine and
+    # software (fit.py). The training error is monitored every 10 epochs.
+    "paper-net-long": {"epochs": 230, "batch_size": 100, "lr": 3e-4, "monitor_every": 10},
 }
 # training pairs on which fit_feedback_law's monitor_every measures the training error
 MONITOR_PAIRS = 10_000

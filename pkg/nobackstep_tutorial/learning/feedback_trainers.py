@@ -10,8 +10,8 @@ Each function builds one operator of ``data/`` from the recipe of
   paper-family kernel operator ``beta_to_k_paper`` (``OMEGA_KERNEL_OPERATOR``) followed by a
   learned bilinear ``Omega_hat``;
 * :func:`train_paper_recipe`, ``feedback_law_paper``: the paper's network on the paper's
-  data with a longer, fixed schedule (``CONFIGS["paper-net-long"]``: 32,000 Adam steps at
-  the peak rate ``3e-4``, 28 % of the paper's steps);
+  data with the paper's budget as a fixed schedule (``CONFIGS["paper-net-long"]``: 115,000
+  Adam steps at the peak rate ``3e-4``);
 * :func:`train_paper_net_closed_loop`, ``feedback_law_paper_net``: the paper's network on
   closed-loop states.
 
@@ -254,8 +254,8 @@ def train_omega_law(data_dir: Path | None = None) -> Path:
 
 def train_paper_recipe(data_dir: Path | None = None) -> Path:
     """``feedback_law_paper``: the paper's network on the paper's data (its Figure 4), trained
-    as ``"paper-net-long"``: a fixed schedule of 32,000 Adam steps (the paper: about 115,000),
-    about 14 minutes of CPU time on one thread."""
+    as ``"paper-net-long"``: a fixed schedule of the paper's 115,000 Adam steps, about 50
+    minutes of CPU time on one thread."""
     return train_and_save("feedback_law_paper", "paper-net-long", "paper", data_dir=data_dir)
 
 
