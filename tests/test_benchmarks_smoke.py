@@ -138,8 +138,8 @@ def test_feedback_benchmark_quick_run() -> None:
     # the row of the shipped operator feedback_law_paper is evaluated, not trained again
     run_quick("bench_feedback.py", "--shipped", "--learner=paper-net-long", "--data", "paper")
     row = {r["learner"]: r for r in quick_record("feedback")["rows"]}["paper-net-long"]
-    assert row["source"] == "shipped operator feedback_law_paper" and row["epochs"] == 64
-    assert row["adam_steps"] == 32_000 and row["stopped"] == "completed"
+    assert row["source"] == "shipped operator feedback_law_paper" and row["epochs"] == 230
+    assert row["adam_steps"] == 115_000 and row["stopped"] == "completed"
 
 
 def test_chapter_times_quick_run() -> None:

@@ -111,7 +111,7 @@ def test_feedback_law_is_a_registered_trainer() -> None:
 
 def test_experiment_registry() -> None:
     assert all(plants * states == 50_000 for _, plants, states in DATA_SETS.values())
-    # the equal-budget learners, and the paper's network at (nearly) the paper's budget
+    # the equal-budget learners, and the paper's network at the paper's budget
     assert set(CONFIGS) == {*LEARNERS, "paper-net-long"} and MOST_ROBUST[0] in LEARNERS
     assert MOST_ROBUST[1] in DATA_SETS
     assert {CONFIGS[name]["epochs"] for name in LEARNERS} == {20}
@@ -119,7 +119,8 @@ def test_experiment_registry() -> None:
     # a fixed schedule, no time budget: reproducible on any machine
     long = CONFIGS["paper-net-long"]
     assert "max_seconds" not in long and all("max_seconds" not in c for c in CONFIGS.values())
-    assert long["epochs"] == 64 and long["batch_size"] == 100 and long["monitor_every"] == 8
+    assert long["epochs"] == 230 and long["batch_size"] == 100 and long["monitor_every"] == 10
+    assert long["epochs"] * 50_000 // long["batch_size"] == 115_000  # the paper's Adam steps
     assert long["lr"] == 3e-4  # at 1e-3 held over a long schedule the network collapsed
     assert isinstance(build_learner("paper-net"), PaperFeedbackNet)
     assert isinstance(build_learner("paper-net-long"), PaperFeedbackNet)
@@ -248,7 +249,7 @@ def test_shipped_paper_network_records_its_fixed_schedule() -> None:
     assert training == CONFIGS["paper-net-long"] and "max_seconds" not in training
     assert meta["stopped"] == "completed" and meta["epochs_run"] == training["epochs"]
     assert meta["adam_steps"] == training["epochs"] * 50_000 // training["batch_size"]
-    assert meta["schedule"] == learned_law.SCHEDULE and len(meta["epoch_loss"]) == 64
+    assert meta["schedule"] == learned_law.SCHEDULE and len(meta["epoch_loss"]) == 230
     monitor = meta["train_rel_l2_monitor"]
-    assert monitor["epochs"] == list(range(8, 65, 8)) and monitor["pairs"] == 10_000
-    assert len(monitor["train_rel_l2"]) == 8 and min(monitor["train_rel_l2"]) > 0
+    assert monitor["epochs"] == list(range(10, 231, 10)) and monitor["pairs"] == 10_000
+    assert len(monitor["train_rel_l2"]) == 23 and min(monitor["train_rel_l2"]) > 0
