@@ -448,7 +448,11 @@ def evaluate_on_test_sets(network: nn.Module) -> dict[str, dict[str, float]]:
     return results
 
 
-def compose_with(kernel_operator: LearnedOperator, n: int = GRID_POINTS) -> nn.Module:
+def compose_with(
+    kernel_operator: LearnedOperator,
+    n: int = GRID_POINTS,
+    composition: type[KernelQuadratureFeedback] = KernelQuadratureFeedback,
+) -> KernelQuadratureFeedback:
     """The composition with an already trained kernel operator, e.g. ``beta_to_k``.
 
     Parameters
@@ -459,6 +463,10 @@ def compose_with(kernel_operator: LearnedOperator, n: int = GRID_POINTS) -> nn.M
         The feedback law's grid; ``beta`` is interpolated to the kernel operator's grid and
         ``k_hat`` back (see
         :class:`~nobackstep_tutorial.learning.feedback_networks.KernelQuadratureFeedback`).
+    composition : type
+        What follows the kernel: ``KernelQuadratureFeedback`` (the exact quadrature) or its
+        subclass :class:`~nobackstep_tutorial.learning.bilinear_feedback.KernelOmegaFeedback`
+        (a learned ``Omega_hat``, untrained here).
 
     Returns
     -------
@@ -473,7 +481,7 @@ def compose_with(kernel_operator: LearnedOperator, n: int = GRID_POINTS) -> nn.M
     if kernel_operator.kind != "kernel":
         raise ValueError(f"a kernel operator is needed, got kind {kernel_operator.kind!r}")
     inner = kernel_operator.network
-    network = KernelQuadratureFeedback(
+    network = composition(
         n=n,
         kernel_architecture=inner.architecture,
         kernel_kwargs=inner.init_kwargs,

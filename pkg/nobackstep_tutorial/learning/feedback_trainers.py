@@ -45,7 +45,7 @@ from .feedback_law import (
     train_and_evaluate,
     training_set,
 )
-from .pretrained import count_parameters, load_pretrained, save_pretrained
+from .pretrained import LearnedOperator, count_parameters, load_pretrained, save_pretrained
 
 # the shipped feedback law composes this kernel operator (Chapter 3's, for the whole ball
 # ||beta|| <= 6) with the quadrature
@@ -166,19 +166,9 @@ def train_feedback_law(data_dir: Path | None = None) -> Path:
         "torch_version": torch.__version__,
         "device": _device(),
         "loadavg": [os.getloadavg()[0]],
-        "state_bound": None,
-        "state_bound_note": "linear in u: no state is out of range",
         "check_tolerance": kernel_operator.check_tolerance,
     }
-    return save_pretrained(
-        "feedback_law",
-        network,
-        kind="feedback",
-        x=grid(),
-        bound=kernel_operator.bound,
-        metadata=metadata,
-        data_dir=data_dir,
-    )
+    return _save_linear_law("feedback_law", network, kernel_operator, metadata, data_dir)
 
 
 def train_omega_law(data_dir: Path | None = None) -> Path:
@@ -199,14 +189,7 @@ def train_omega_law(data_dir: Path | None = None) -> Path:
         If ``beta_to_k_paper`` is missing.
     """
     kernel_operator = load_pretrained(OMEGA_KERNEL_OPERATOR, data_dir)
-    inner = kernel_operator.network
-    network = KernelOmegaFeedback(
-        n=GRID_POINTS,
-        kernel_architecture=inner.architecture,
-        kernel_kwargs=inner.init_kwargs,
-        kernel_points=kernel_operator.x.size,
-    )
-    network.kernel_net.load_state_dict(inner.state_dict())
+    network = compose_with(kernel_operator, GRID_POINTS, KernelOmegaFeedback)
     data = training_set(OMEGA_DATA)
     training = CONFIGS["composition-Omega"]["omega"]
     cpu_start = time.process_time()
@@ -238,11 +221,29 @@ def train_omega_law(data_dir: Path | None = None) -> Path:
         "torch_version": torch.__version__,
         "device": _device(),
         "loadavg": history.loadavg,
+    }
+    return _save_linear_law("feedback_law_omega", network, kernel_operator, metadata, data_dir)
+
+
+def _save_linear_law(
+    name: str,
+    network: torch.nn.Module,
+    kernel_operator: LearnedOperator,
+    metadata: dict[str, Any],
+    data_dir: Path | None,
+) -> Path:
+    """Save a law that is linear in ``u`` (a kernel operator, then an integral of ``u``).
+
+    No state is out of its range, so no state bound is recorded; its plant bound is its kernel
+    operator's.
+    """
+    metadata = {
+        **metadata,
         "state_bound": None,
         "state_bound_note": "linear in u: no state is out of range",
     }
     return save_pretrained(
-        "feedback_law_omega",
+        name,
         network,
         kind="feedback",
         x=grid(),
