@@ -6,6 +6,11 @@ runs in one kernel and an assert that fails fails the test. When a chapter has r
 notebook, outputs included, is written to ``_build/executed/``; the session fixture
 ``built_book`` then renders those notebooks instead of executing every chapter a second time,
 once for all the tests that look at the built book (the build itself, the browser checks).
+
+One failure costs one failure: a chapter with a failing cell is written too, its error shown
+in the failing cell's output, beside a marker ``NAME.failed`` that names the failed cells. The
+build renders it as it ran, without executing it again, and the tests of the built pages
+(``BuiltBook.failed``) leave out what that chapter's own failure already reports.
 """
 
 from __future__ import annotations
@@ -60,16 +65,36 @@ class MystNotebook(IPyNbFile):
     def teardown(self):
         super().teardown()
         items = getattr(self, "cell_items", [])
-        if not items or any(item.test_outputs is None or item.failed for item in items):
-            return  # not every cell ran cleanly: leave no partial notebook behind
+        failed = [item.name for item in items if item.failed]
+        if not items or (not failed and any(item.test_outputs is None for item in items)):
+            return  # only some cells were selected: leave no partial notebook behind
         for count, item in enumerate(items, start=1):
-            item.cell.outputs = [nbformat.from_dict(out) for out in item.test_outputs]
+            outputs = item.test_outputs or []
+            item.cell.outputs = [nbformat.from_dict(out) for out in outputs]
             item.cell.execution_count = count
             for out in item.cell.outputs:
                 if out.output_type == "execute_result":
                     out.execution_count = count
-        EXECUTED.mkdir(parents=True, exist_ok=True)
-        nbformat.write(self.nb, str(EXECUTED / (Path(self.fspath).stem + ".ipynb")))
+        write_executed(Path(self.fspath).stem, self.nb, failed)
+
+
+def write_executed(stem: str, notebook, failed: list[str]) -> None:
+    """Write an executed chapter, and a marker naming its failed cells if it has any."""
+    EXECUTED.mkdir(parents=True, exist_ok=True)
+    nbformat.write(notebook, str(EXECUTED / f"{stem}.ipynb"))
+    marker = EXECUTED / f"{stem}.failed"
+    if failed:
+        marker.write_text("\n".join(failed) + "\n", encoding="utf-8")
+    else:
+        marker.unlink(missing_ok=True)
+
+
+def failed_chapters() -> dict[str, list[str]]:
+    """The chapters of this session that failed under nbval: page name -> failed cells."""
+    return {
+        f"book/{marker.stem}": marker.read_text(encoding="utf-8").split()
+        for marker in EXECUTED.glob("*.failed")
+    }
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -109,8 +134,10 @@ def executed_dir() -> Path:
 def stage_book(stage: Path) -> None:
     """Copy the book's sources to ``stage``, swapping in the executed notebooks.
 
-    A chapter that did not run cleanly in this session stays Markdown and is executed by the
-    build itself, so a build test run on its own is meaningful too.
+    A chapter that ran in this session, cleanly or not, is rendered as it ran (a failed one
+    shows its error) and never executed a second time; a chapter that did not run in this
+    session stays Markdown and is executed by the build itself, so that a build test run on
+    its own is meaningful too.
     """
     shutil.copytree(ROOT / "book", stage / "book", ignore=shutil.ignore_patterns("*.ipynb"))
     for name in ("pkg", "data", "benchmarks"):
@@ -139,6 +166,17 @@ class BuiltBook:
     returncode: int
     log: str
     html: Path
+    failed: dict[str, list[str]]
+    """Chapters that failed under nbval in this session (page -> failed cells): their pages
+    show the error, and their own failure reports it, so page checks leave them out."""
+
+    def skip_if_failed(self, name: str) -> None:
+        """Skip a check of page ``name`` whose chapter already failed in this session."""
+        if name in self.failed:
+            pytest.skip(
+                f"{name} failed under nbval in this session ({', '.join(self.failed[name])}); "
+                "its page shows the error and its own test reports it"
+            )
 
 
 def toc_pages() -> list[str]:
@@ -170,4 +208,9 @@ def built_book(tmp_path_factory) -> BuiltBook:
         text=True,
         timeout=1800,
     )
-    return BuiltBook(result.returncode, result.stdout + result.stderr, base / "out/_build/html")
+    return BuiltBook(
+        result.returncode,
+        result.stdout + result.stderr,
+        base / "out/_build/html",
+        failed_chapters(),
+    )

@@ -2,8 +2,10 @@
 
 The build (the session fixture ``built_book`` in ``conftest.py``) renders the chapter
 notebooks that the nbval tests of this session executed (``_build/executed``), so each
-chapter runs once per test session; a chapter that did not run cleanly is executed by the
-build itself. The browser tests (``tests/test_browser.py``) look at the same build.
+chapter runs once per test session; a chapter that failed there is rendered as it ran (its
+error shown) and left out of the page checks, and a chapter that did not run in this session
+is executed by the build itself. The browser tests (``tests/test_browser.py``) look at the
+same build.
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def test_book_builds_without_warnings(built_book: BuiltBook) -> None:
         page = built_book.html / f"{name}.html"
         assert page.exists(), f"{name}.html was not built"
         text = page.read_text(encoding="utf-8")
-        assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
+        if name not in built_book.failed:  # a failed chapter shows its error, reported already
+            assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
 
 
 @pytest.mark.book_build
@@ -66,6 +69,7 @@ def test_widgets_degrade_to_static_figures(built_book: BuiltBook) -> None:
 @pytest.mark.parametrize("name", notebook_pages())
 def test_notebook_downloads(built_book: BuiltBook, name: str) -> None:
     """Each chapter offers its .ipynb (with outputs) and its MyST .md, and both exist."""
+    built_book.skip_if_failed(name)
     text = (built_book.html / f"{name}.html").read_text(encoding="utf-8")
     for suffix in (".ipynb", ".md"):
         href = f"_sources/{name}{suffix}"

@@ -154,6 +154,7 @@ def has_math(page: Path) -> bool:
 @pytest.mark.book_build
 @pytest.mark.parametrize("name", toc_pages())
 def test_page_renders_offline(built_book: BuiltBook, name: str) -> None:
+    built_book.skip_if_failed(name)
     page = built_book.html / f"{name}.html"
     assert page.exists(), f"{name}.html was not built:\n{built_book.log[-3000:]}"
     report = probe(page)
@@ -198,6 +199,7 @@ def test_probe_reports_a_display_wider_than_its_column(built_book: BuiltBook) ->
 @pytest.mark.parametrize("name", numbered_chapters())
 def test_chapter_screenshot(built_book: BuiltBook, name: str) -> None:
     """A full-width photograph of each chapter's first screens, math and figures visible."""
+    built_book.skip_if_failed(name)
     page = built_book.html / f"{name}.html"
     assert page.exists(), f"{name}.html was not built"
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
