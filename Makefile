@@ -21,7 +21,7 @@ APT_INSTALL := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q
 # the training comparisons of Chapters 3, 5 and 6.
 BENCHMARKS := bench_kernels.py bench_pide.py bench_operators.py bench_training.py bench_adaptive.py \
 	bench_rd.py bench_ball.py bench_rd_operator.py
-TRAINING_BENCHMARKS := bench_deeponet.py bench_feedback.py compare_pide_operators.py \
+TRAINING_BENCHMARKS := bench_deeponet.py bench_feedback.py compare_pide_operators.py training_scatter.py \
 	compare_rd_operators.py
 
 .PHONY: install mathjax browser book test lab chapter-times benchmarks benchmarks-all clean

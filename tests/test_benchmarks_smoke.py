@@ -190,3 +190,11 @@ def test_ball_benchmark_quick_run() -> None:
     special = {row["input"]: row for row in rows if row["kind"] == "special"}
     assert special["6 cos(40 arccos x)"]["warned"]
     assert {row["task"] for row in rows if row["kind"] == "cost"} >= {"check alone"}
+
+
+def test_training_scatter_quick_run() -> None:
+    """Both kernel sets run, each in its own process, and each reports which it used."""
+    run_quick("training_scatter.py", timeout=600)
+    rows = quick_record("training_scatter")["rows"]
+    assert len(rows) == 4 and {row["capability"] for row in rows[2:]} == {"DEFAULT"}
+    assert all(row["test_rel_l2"] > 0 and row["relative_spread"] >= 0 for row in rows)
