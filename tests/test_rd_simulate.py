@@ -124,21 +124,33 @@ def test_observer_refuses_steps_out_of_order() -> None:
         observer(3 * observer.dt, np.zeros(41))
 
 
-def test_certificate_of_the_exact_kernel_and_of_scaled_kernels() -> None:
-    x = np.linspace(0, 1, 81)
-    lam = np.full(81, 14.0)
+@pytest.mark.parametrize("n", [51, 101, 201])
+def test_certificate_bounds_the_semi_discrete_loop(n: int) -> None:
+    x = np.linspace(0, 1, n)
+    lam = np.full(n, 14.0)
     kernel = solve_rd_kernel(lam, x)
-    exact = rd_certificate(lam, kernel, x)
-    assert exact.certified and exact.decay_rate > 0.99 * TARGET_RATE
     certified, actual = [], []
-    for shrink in (0.1, 0.3, 0.5, 0.6, 0.8, 1.0):
+    for shrink in (0.0, 0.1, 0.3, 0.5, 0.8, 0.95, 1.0):
         candidate = (1.0 - shrink) * kernel
         certified.append(rd_certificate(lam, candidate, x).decay_rate)
         actual.append(-rd_closed_loop_rate(lam, candidate, x))
     certified, actual = np.array(certified), np.array(actual)
-    assert np.all(certified <= actual)  # a certificate never claims more than the truth
-    assert np.all(np.isfinite(certified[:4])) and np.all(certified[4:] == -np.inf)
+    assert np.all(certified <= actual)  # a bound for the simulated loop: no slack
+    assert certified[0] > actual[0] - 50.0 * x[1] ** 4  # and a close one for the exact kernel
+    assert np.all(np.isfinite(certified[:5])) and np.all(certified[5:] == -np.inf)
     assert np.isclose(actual[-1], PI2 - 14.0, atol=0.01)  # open loop: growth lam - pi^2
+
+
+def test_certified_bound_holds_along_a_simulation() -> None:
+    x = np.linspace(0, 1, 81)
+    lam = 14.0 * np.cos(2.0 * np.arccos(x)) + 4.0
+    kernel = 0.6 * solve_rd_kernel(lam, x)
+    certificate = rd_certificate(lam, kernel, x)
+    assert certificate.certified
+    run = simulate_rd(lam, x, np.sin(np.pi * x) + x**2, 1.0, kernel=kernel, dt=x[1] / 8)
+    interior = np.linalg.norm(run.u[:, 1:-1], axis=1)
+    bound = certificate.overshoot * np.exp(-certificate.decay_rate * run.t) * interior[0]
+    assert np.all(interior <= bound * (1 + 1e-9))
 
 
 def test_a_kernel_within_the_required_accuracy_is_certified() -> None:
@@ -165,7 +177,7 @@ def test_batched_check_takes_the_certificate_s_decision() -> None:
     lam = np.stack([np.full(41, 14.0), 14.0 * np.cos(2.0 * np.arccos(x)), np.full(41, 20.0)])
     kernel = solve_rd_kernel(lam, x)
     # kernels scaled from exact to far off, and one with a wrong boundary column
-    factors = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 1.0)
+    factors = (1.0, 0.9, 0.8, 0.6, 0.4, 0.3, 0.2, 0.1, 0.0, 1.0)
     cases = [(lam[i % 3], f * kernel[i % 3]) for i, f in enumerate(factors)]
     cases[-1][1][:, 0] = 1e-3
     lams = np.stack([c[0] for c in cases])
@@ -174,10 +186,10 @@ def test_batched_check_takes_the_certificate_s_decision() -> None:
     singles = [rd_certificate(a, k, x) for a, k in cases]
     assert np.array_equal(check.certified, [c.certified for c in singles])
     assert check.certified[0] and not check.certified.all()
-    exact_norms = np.array([c.perturbation for c in singles])
-    assert np.all(check.perturbation >= exact_norms * (1 - 1e-12))
-    assert np.allclose(check.perturbation[check.exact], exact_norms[check.exact], rtol=1e-10)
-    assert check.exact.any() and not check.exact.all()  # the Frobenius bound decides some
+    exact_values = np.array([c.perturbation for c in singles])
+    assert np.all(check.perturbation >= exact_values - 1e-9)
+    assert np.allclose(check.perturbation[check.exact], exact_values[check.exact], atol=1e-9)
+    assert check.exact.any() and not check.exact.all()  # the factorization decides some
     single = rd_certify(lam[0], kernel[0], x)
     assert single.certified.shape == (1,) and single.certified[0]
     with pytest.raises(ValueError, match="must match"):

@@ -16,13 +16,23 @@ k_hat``: the residual of the kernel equations at ``k_hat``, which needs no exact
 exponential decay at the rate ``pi^2 - ||Delta||``, with the overshoot
 ``||(I - K_hat)^{-1}|| ||I - K_hat||``.
 
-:func:`rd_certificate` evaluates this on the grid (operator norms of the discretized
-operators in the trapezoid-weighted inner product); :func:`rd_certify` takes the same
-decision for a batch at a fraction of the cost (a Frobenius bound first, the exact norm only
-where the bound does not suffice); :func:`rd_epsilon_star` gives the a-priori
-accuracy that guarantees it for every ``lam`` with ``|lam| <= lam_bar``;
-:func:`rd_closed_loop_rate` computes the exact growth rate of the discretized closed loop for
-comparison.
+The grid has its own version of the argument. The simulator integrates the semi-discrete loop
+``du/dt = M u`` (three-point Laplacian, the feedback eliminated; interior points). With the
+discrete transformation ``w = T u`` (``T = I - K_hat W``, trapezoid weights, interior block)
+the same Lyapunov function ``|w|^2 / 2`` obeys ``d/dt |w|^2 / 2 = w^T G w`` with
+``G = T M T^{-1}``, so ``r = -lambda_max((G + G^T) / 2)`` is a decay rate of ``w`` and
+``||u(t)|| <= ||T^{-1}|| ||T|| e^{-r t} ||u(0)||`` holds for the semi-discrete loop exactly:
+``r`` never exceeds that loop's true decay rate. ``G`` is built from ``k_hat`` and ``lam``
+alone; ``T M - L_h T`` (``L_h`` the Dirichlet three-point Laplacian) is the residual of the
+discrete kernel equations.
+
+:func:`rd_certificate` evaluates this rate, and the continuous residual's sizes of the
+proposition; :func:`rd_certify` takes the same decision for a batch at a fraction of the
+cost (a Cholesky factorization of ``-(G + G^T) / 2`` decides, an eigenvalue problem only
+where it fails); :func:`rd_epsilon_star` gives the a-priori accuracy that guarantees the
+continuous certificate for every ``lam`` with ``|lam| <= lam_bar``;
+:func:`rd_closed_loop_rate` computes the exact growth rate of the semi-discrete closed loop
+for comparison.
 """
 
 from __future__ import annotations
@@ -38,7 +48,6 @@ from .pide import check_triangle
 from .rd_simulate import rd_feedback_row
 from .reaction_diffusion import (
     MIN_POINTS,
-    RdResidual,
     _triangle_weights,
     check_lambda,
     rd_kernel_bound,
@@ -57,18 +66,24 @@ class RdCertificate:
     Attributes
     ----------
     decay_rate : float
-        Certified rate ``r`` of ``||u(t)|| <= overshoot e^{-r t} ||u(0)||``:
-        ``mu_h - perturbation`` with ``mu_h = 4 sin^2(pi h / 2) / h^2``, the grid's (slightly
-        smaller) value of ``pi^2``; ``-inf`` when nothing is certified.
+        Certified rate ``r`` of ``||u(t)|| <= overshoot e^{-r t} ||u(0)||`` for the
+        semi-discrete loop: ``-lambda_max((G + G^T) / 2)`` with ``G = T M T^{-1}``; at most
+        the loop's true decay rate (:func:`rd_closed_loop_rate`); ``-inf`` when nothing is
+        certified.
     perturbation : float
-        ``||Delta||``, the operator norm of the perturbation acting on ``w_hat``.
+        ``mu_h - decay_rate`` (``mu_h = 4 sin^2(pi h / 2) / h^2``, the smallest eigenvalue of
+        the three-point Laplacian): what the kernel costs of the target's rate on the grid;
+        negative where the loop is certified faster than the discrete heat equation.
     perturbation_bound : float
-        The cruder ``(sup|delta0| + ||delta1||_{L^2}) ||(I - K_hat)^{-1}||`` (at least
-        ``perturbation``), the quantity the a-priori bound of :func:`rd_epsilon_star` controls.
+        ``(sup|delta0| + ||delta1||_{L^2}) ||(I - K_hat)^{-1}||`` from the continuous
+        residual (five-point differences, trapezoid-weighted norms on the full grid): the
+        grid's value of the bound on ``rho`` that the a-priori bound of
+        :func:`rd_epsilon_star` controls, for the PDE.
     delta0_sup, delta1_l2 : float
-        The residual's two parts.
+        The continuous residual's two parts.
     inverse_norm, forward_norm : float
-        ``||(I - K_hat)^{-1}||`` and ``||I - K_hat||`` on ``L^2``.
+        ``||T^{-1}||`` and ``||T||`` (Euclidean, interior points): the overshoot of the
+        semi-discrete bound.
     boundary_residual : float
         ``max |k_hat(x, 0)|``; the certificate needs it to vanish (the term
         ``k_hat(x, 0) u_x(0, t)`` is not bounded on ``L^2``).
@@ -125,11 +140,51 @@ def _certificate_inputs(
 def _grid_decay_rate(h: float) -> float:
     """The target system's decay rate on the grid: Wirtinger's constant ``4 sin^2(pi h/2)/h^2``.
 
-    It is the smallest eigenvalue of the three-point Laplacian and lies below ``pi^2``, so a
-    certificate that compares with it is conservative for the discretized loop as well as
-    for the PDE.
+    It is the smallest eigenvalue of the Dirichlet three-point Laplacian and lies below
+    ``pi^2``: the rate of the discrete heat equation, the reference of ``perturbation``.
     """
     return float(4.0 * np.sin(0.5 * np.pi * h) ** 2 / h**2)
+
+
+def _transformed_generator(
+    values: FloatArray, k_hat: FloatArray, grid: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray]:
+    """``G = T M T^{-1}`` and ``T`` on the interior points (batched over leading axes).
+
+    ``M`` is the semi-discrete closed loop of
+    :func:`~nobackstep_tutorial.rd_simulate.simulate_rd` (three-point Laplacian plus
+    ``lam``, the feedback row ``c`` of
+    :func:`~nobackstep_tutorial.rd_simulate.rd_feedback_row` in the last row) and
+    ``T = (I - K_hat W)`` restricted to the interior (``u_0 = 0``); with ``w = T u`` the
+    loop reads ``dw/dt = G w`` and ``w_0 = w_{n-1} = 0``. ``G`` comes from one triangular
+    solve, ``T^T G^T = (T M)^T``; a singular ``T`` gives non-finite entries.
+    """
+    triangle = _triangle_weights(grid.size, h)
+    transform = (np.eye(grid.size) - k_hat * triangle)[..., 1:-1, 1:-1]
+    gain = k_hat[..., -1, :] * triangle[-1]  # U = sum_j gain_j u_j, u_{n-1} = U included
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        row = gain[..., 1:-1] / (1.0 - gain[..., -1:])
+        product = transform * (-2.0 / h**2 + values[..., None, 1:-1])  # T @ M, by columns
+        product[..., :, 1:] += transform[..., :, :-1] / h**2
+        product[..., :, :-1] += transform[..., :, 1:] / h**2
+        product += transform[..., :, -1:] * row[..., None, :] / h**2
+        generator = solve_triangular(
+            np.swapaxes(transform, -1, -2),
+            np.swapaxes(product, -1, -2),
+            lower=False,
+            check_finite=False,
+        )
+    return np.swapaxes(generator, -1, -2), transform
+
+
+def _symmetric_part(generator: FloatArray) -> FloatArray:
+    """``(G + G^T) / 2``."""
+    return 0.5 * (generator + np.swapaxes(generator, -1, -2))
+
+
+def _euclidean_norm(matrix: FloatArray) -> float:
+    """Spectral norm, from the Gram matrix's largest eigenvalue."""
+    return float(np.sqrt(max(np.linalg.eigvalsh(matrix.T @ matrix)[-1], 0.0)))
 
 
 def rd_certificate(
@@ -160,26 +215,38 @@ def rd_certificate(
     grid, h, values, k_hat = _certificate_inputs("rd_certificate", lam, kernel_hat, x)
     if values.ndim != 1 or k_hat.ndim != 2:
         raise ValueError("rd_certificate takes one lam (n,) and one kernel (n, n)")
-    residual = rd_kernel_residual(k_hat, values, grid)
-    perturbation_matrix, forward, weights = _weighted_perturbation(residual, k_hat, grid, h)
-    # Lower triangular with diagonal 1 - h k(x, x) / 2: one triangular solve.
-    inverse = solve_triangular(forward, np.eye(grid.size), lower=True)
-    perturbation = _weighted_norm(perturbation_matrix, weights)
-    inverse_norm = _weighted_norm(inverse, weights)
-    bound = float(residual.diagonal_sup + residual.interior_l2) * inverse_norm
+    threshold = _grid_decay_rate(h)
+    generator, transform = _transformed_generator(values, k_hat, grid, h)
     boundary = float(np.max(np.abs(k_hat[:, 0])))
     scale = max(float(np.max(np.abs(k_hat))), 1.0)
-    rate = _grid_decay_rate(h) - perturbation
+    if np.all(np.isfinite(generator)):
+        rate = -float(np.linalg.eigvalsh(_symmetric_part(generator))[-1])
+        inverse_t = solve_triangular(transform, np.eye(transform.shape[0]), lower=True)
+        overshoot = (_euclidean_norm(inverse_t), _euclidean_norm(transform))
+    else:  # T singular: the transformation proves nothing
+        rate, overshoot = -np.inf, (np.inf, np.inf)
+    # The continuous residual and the bound of the proposition, for the PDE.
+    residual = rd_kernel_residual(k_hat, values, grid)
+    triangle = _triangle_weights(grid.size, h)
+    forward = np.eye(grid.size) - k_hat * triangle
+    weights = trapezoid_weights(grid.size, h)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        inverse = solve_triangular(forward, np.eye(grid.size), lower=True, check_finite=False)
+    inverse_norm = (
+        _weighted_norm(inverse, weights) if np.all(np.isfinite(inverse)) else float(np.inf)
+    )
+    bound = float(residual.diagonal_sup + residual.interior_l2) * inverse_norm
+    perturbation = threshold - rate
     if rate <= 0 or boundary > boundary_tolerance * scale:
         rate = -np.inf
     return RdCertificate(
         decay_rate=float(rate),
-        perturbation=perturbation,
+        perturbation=float(perturbation),
         perturbation_bound=bound,
         delta0_sup=float(residual.diagonal_sup),
         delta1_l2=float(residual.interior_l2),
-        inverse_norm=inverse_norm,
-        forward_norm=_weighted_norm(forward, weights),
+        inverse_norm=overshoot[0],
+        forward_norm=overshoot[1],
         boundary_residual=boundary,
     )
 
@@ -193,10 +260,11 @@ class RdCheck:
     certified : ndarray of bool, shape (batch,)
         The decision of :func:`rd_certificate` for each kernel (certified decay rate > 0).
     perturbation : ndarray, shape (batch,)
-        An upper bound on ``||Delta||``: the weighted Frobenius norm where that already lies
-        below the grid's ``pi^2``, the exact operator norm elsewhere.
+        An upper bound on :attr:`RdCertificate.perturbation`: its exact value where it was
+        computed (``exact``), elsewhere ``threshold``, the bound that the successful
+        Cholesky factorization proves.
     exact : ndarray of bool, shape (batch,)
-        Where the exact operator norm was computed (the Frobenius bound did not suffice).
+        Where the eigenvalue problem was solved (the factorization failed).
     boundary_residual : ndarray, shape (batch,)
         ``max |k_hat(x, 0)|``.
     threshold : float
@@ -210,38 +278,16 @@ class RdCheck:
     threshold: float
 
 
-def _weighted_perturbation(
-    residual: RdResidual, k_hat: FloatArray, grid: FloatArray, h: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``Delta``, ``(I - K_hat)^{-1}`` and ``I - K_hat`` as matrices (batched), with weights.
-
-    ``Delta = (diag(delta0) + delta1 * W) (I - K_hat W)^{-1}``, obtained by one triangular
-    solve with ``Delta`` as unknown, ``(I - K_hat W)^T Delta^T = M^T`` (no inverse formed).
-    """
-    triangle = _triangle_weights(grid.size, h)
-    forward = np.eye(grid.size) - k_hat * triangle
-    source = residual.diagonal[..., :, None] * np.eye(grid.size) + residual.interior * triangle
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        transposed = solve_triangular(
-            np.swapaxes(forward, -1, -2),
-            np.swapaxes(source, -1, -2),
-            lower=False,
-            check_finite=False,
-        )
-    return np.swapaxes(transposed, -1, -2), forward, trapezoid_weights(grid.size, h)
-
-
 def rd_certify(
     lam: ArrayLike, kernel_hat: ArrayLike, x: ArrayLike, *, boundary_tolerance: float = 1e-10
 ) -> RdCheck:
     """:func:`rd_certificate`'s decision for a batch of kernels, at a fraction of its cost.
 
-    The certificate holds when ``||Delta|| < pi^2`` (the grid's value) and ``k_hat(x, 0)``
-    vanishes. The weighted Frobenius norm of ``Delta`` bounds its operator norm from above
-    and costs no eigenvalue problem; only for the kernels where that bound is not below
-    ``pi^2`` is the exact norm computed (a dense symmetric eigenvalue problem each), so the
-    decision is exactly :func:`rd_certificate`'s. The residual and the triangular solves are
-    batched.
+    The certificate holds when ``(G + G^T) / 2`` is negative definite and ``k_hat(x, 0)``
+    vanishes. A Cholesky factorization of ``-(G + G^T) / 2`` decides definiteness without an
+    eigenvalue problem; only where it fails is the largest eigenvalue computed, so the
+    decision is :func:`rd_certificate`'s (up to rounding for a rate within rounding of
+    zero). The generators and the factorizations are batched.
 
     Parameters
     ----------
@@ -270,29 +316,38 @@ def rd_certify(
             f"and {k_hat.shape}"
         )
     threshold = _grid_decay_rate(h)
-    root = np.sqrt(trapezoid_weights(grid.size, h))
-    perturbation = np.empty(values.shape[0])
+    perturbation = np.full(values.shape[0], threshold)
     exact = np.zeros(values.shape[0], dtype=bool)
+    decided = np.zeros(values.shape[0], dtype=bool)
     for first in range(0, values.shape[0], CERTIFY_CHUNK):  # chunks that stay in cache
         rows = slice(first, first + CERTIFY_CHUNK)
-        residual = rd_kernel_residual(k_hat[rows], values[rows], grid)
-        delta = _weighted_perturbation(residual, k_hat[rows], grid, h)[0]
-        scaled = root[:, None] * delta / root[None, :]
-        with np.errstate(over="ignore", invalid="ignore"):
-            bound = np.sqrt(np.sum(scaled**2, axis=(-2, -1)))
-        bound[~np.isfinite(bound)] = np.inf  # overflowed: certainly not certified
-        refine = (bound >= threshold) & np.isfinite(bound)
+        generator = _transformed_generator(values[rows], k_hat[rows], grid, h)[0]
+        negative = -_symmetric_part(generator)
+        finite = np.all(np.isfinite(negative), axis=(-2, -1))
+        definite = np.zeros(negative.shape[0], dtype=bool)
+        try:
+            np.linalg.cholesky(negative[finite])
+            definite[finite] = True
+        except np.linalg.LinAlgError:  # one failed: decide one by one
+            for index in np.flatnonzero(finite):
+                try:
+                    np.linalg.cholesky(negative[index])
+                    definite[index] = True
+                except np.linalg.LinAlgError:
+                    pass
+        refine = finite & ~definite
+        chunk = np.full(negative.shape[0], threshold)
+        chunk[~finite] = np.inf
         if refine.any():
-            gram = np.swapaxes(scaled[refine], -1, -2) @ scaled[refine]
             try:
-                top = np.linalg.eigvalsh(gram)[..., -1]
-            except np.linalg.LinAlgError:  # no convergence: an ill-conditioned, huge Delta
+                top = np.linalg.eigvalsh(-negative[refine])[..., -1]
+            except np.linalg.LinAlgError:  # no convergence: certainly not certified
                 top = np.full(int(refine.sum()), np.inf)
-            bound[refine] = np.sqrt(np.maximum(top, 0.0))
-        perturbation[rows], exact[rows] = bound, refine
+            chunk[refine] = threshold + top
+        perturbation[rows], exact[rows], decided[rows] = chunk, refine | ~finite, definite
     boundary = np.max(np.abs(k_hat[..., :, 0]), axis=-1)
     scale = np.maximum(np.max(np.abs(k_hat), axis=(-2, -1)), 1.0)
-    certified = (perturbation < threshold) & (boundary <= boundary_tolerance * scale)
+    certified = decided & (boundary <= boundary_tolerance * scale)
     return RdCheck(certified, perturbation, exact, boundary, threshold)
 
 
