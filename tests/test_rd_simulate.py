@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from nobackstep_tutorial import (
+    RdCollocatedObserver,
     RdObserver,
     rd_certificate,
     rd_certify,
@@ -115,6 +116,45 @@ def test_observer_kernel_is_the_reflected_controller_kernel() -> None:
     assert np.all(observer[-1] == 0.0)  # p(1, y) = 0
     gain = rd_observer_gain(lam, x)
     assert np.isclose(gain[0], 7.0) and gain[-1] == 0.0  # p1(0) = 1/2 int lam
+
+
+def _collocated_error(n: int) -> tuple[RdCollocatedObserver, float, float]:
+    x = np.linspace(0, 1, n)
+    lam = 15.0 * np.cos(3.0 * np.arccos(x)) + 8.0
+    kernel = solve_rd_kernel(lam, x)
+    observer = RdCollocatedObserver(lam, x, kernel)
+    run = simulate_rd(lam, x, 10.0 * x * np.sin(2 * np.pi * x), 1.5, controller=observer)
+    error = np.sqrt(np.sum((run.u - observer.estimates) ** 2, axis=1) * x[1])
+    window = (run.t > 0.3) & (run.t < 1.0)
+    rate = -np.polyfit(run.t[window], np.log(error[window]), 1)[0]
+    return observer, rate, run.l2()[-1] / run.l2()[0]
+
+
+def test_collocated_observer_uses_the_kernel_s_last_row_and_converges() -> None:
+    rates = {}
+    for n in (51, 101, 201):
+        observer, rates[n], decay = _collocated_error(n)
+        assert decay < 1e-3
+    x = np.linspace(0, 1, 201)
+    kernel = solve_rd_kernel(15.0 * np.cos(3.0 * np.arccos(x)) + 8.0, x)
+    assert np.array_equal(observer.gain, kernel[-1])  # p1(x) = k(1, x)
+    # the error's rate tends to pi^2 at second order in h
+    gaps = np.array([PI2 - rates[n] for n in (51, 101, 201)])
+    assert np.all(gaps > 0) and np.all(gaps[:-1] / gaps[1:] > 3.5)
+    assert gaps[-1] < 0.01 * PI2
+
+
+def test_collocated_observer_needs_a_reading_and_ordered_calls() -> None:
+    x = np.linspace(0, 1, 41)
+    lam = np.full(41, 5.0)
+    observer = RdCollocatedObserver(lam, x, solve_rd_kernel(lam, x))
+    with pytest.raises(ValueError, match="no measurement"):
+        observer(observer.dt, np.zeros(41))
+    with pytest.raises(ValueError, match="reads the state at t = 0"):
+        observer.observe(observer.dt, np.zeros(41))
+    observer.observe(0.0, np.zeros(41))
+    with pytest.raises(ValueError, match="expects the next step"):
+        observer(2 * observer.dt, np.zeros(41))
 
 
 def test_observer_refuses_steps_out_of_order() -> None:

@@ -65,7 +65,7 @@ from .pide_coarse import coarse_pide_kernel
 from .pide_simulate import pide_kernel_controller, simulate_pide
 from .plants import chebyshev_beta, pide_f, random_smooth_functions
 from .rd_data import RdKernelData, rd_kernel_dataset, rd_lambda_samples
-from .rd_observer import RdObserver, rd_observer_gain, rd_observer_kernel
+from .rd_observer import RdCollocatedObserver, RdObserver, rd_observer_gain, rd_observer_kernel
 from .rd_simulate import rd_kernel_controller, simulate_rd
 from .rd_stability import (
     RdCertificate,
@@ -161,6 +161,7 @@ __all__ = [
     "PlantSample",
     "RdCertificate",
     "RdCheck",
+    "RdCollocatedObserver",
     "RdKernelData",
     "RdObserver",
     "RdResidual",

@@ -21,6 +21,17 @@ the controller's, computed by the same solver, and ``p1(x) = -k~(1, 1 - x)``.
 with an extrapolated implicit-Euler start), with its own feedback ``U = integral k(1, y)
 u_hat(y) dy`` and the output injection both implicit, and returns that control: the plant's
 full state is never used, only ``y`` (by a second-order one-sided difference at ``x = 0``).
+
+:class:`RdCollocatedObserver` measures at the actuated end instead, ``y(t) = u_x(1, t)``, and
+injects ``p1(x) (y - u_hat_x(1, t))``. The error ``e = e_w - integral_x^1 p(x, y) e_w(y) dy``
+(an upper Volterra map) follows the heat equation when
+
+    p_xx - p_yy = -lam(x) p  (x <= y),   p(0, y) = 0,   p(x, x) = -1/2 integral_0^x lam,
+    p1(x) = p(x, 1),
+
+which the transposed controller kernel solves: ``p(x, y) = k(y, x)``, so ``p1(x) = k(1, x)``,
+the last row of the controller's own kernel for the same ``lam``. No second solve, no
+reflection: a kernel from a learned ``lam -> k`` operator gives both gains.
 """
 
 from __future__ import annotations
@@ -32,6 +43,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg import lu_factor, lu_solve
 
 from .grids import FloatArray, check_grid, check_values
+from .pide import check_triangle
 from .rd_simulate import DEFAULT_STEPS_PER_CELL, STARTUP_STEPS, rd_feedback_row
 from .reaction_diffusion import MIN_POINTS, check_lambda, solve_rd_kernel
 
@@ -147,7 +159,7 @@ class RdObserver:
             raise ValueError(f"startup must be a non-negative integer, got {startup!r}")
         self.h, self.dt, self.startup = h, step, int(startup)
         self.gain = (
-            rd_observer_gain(values, grid)
+            self._default_gain(values, grid, kernel)
             if gain is None
             else check_values(gain, grid, "gain").copy()
         )
@@ -168,6 +180,17 @@ class RdObserver:
         self._initial_measurement = initial_measurement
         self.reset()
 
+    @staticmethod
+    def _default_gain(values: FloatArray, grid: FloatArray, kernel: ArrayLike) -> FloatArray:
+        """:func:`rd_observer_gain` of the plant's ``lam``."""
+        return rd_observer_gain(values, grid)
+
+    def _flux_row(self, h: float) -> FloatArray:
+        """``d`` with ``u_hat_x(0) ~ d . u_hat[1:-1]`` (``u_hat(0) = 0``)."""
+        flux = np.zeros(self.row.size)
+        flux[:2] = np.array([4.0, -1.0]) / (2.0 * h)
+        return flux
+
     def _observer_matrix(self, lam_interior: FloatArray, h: float) -> FloatArray:
         """``A + e c^T / h^2 - p1 d^T``: plant, own feedback, and output injection."""
         m = lam_interior.size
@@ -177,9 +200,7 @@ class RdObserver:
             + np.diag(np.full(m - 1, 1.0 / h**2), -1)
         )
         generator[-1] += self.row / h**2
-        flux = np.zeros(m)
-        flux[:2] = np.array([4.0, -1.0]) / (2.0 * h)  # u_hat(0) = 0
-        generator -= np.outer(self.gain[1:-1], flux)
+        generator -= np.outer(self.gain[1:-1], self._flux_row(h))
         return generator
 
     def reset(self) -> None:
@@ -222,3 +243,87 @@ class RdObserver:
     def estimates(self) -> FloatArray:
         """``u_hat`` at :attr:`times`, shape (len(times), n)."""
         return np.array(self._history)
+
+
+class RdCollocatedObserver(RdObserver):
+    """Observer-based backstepping controller from the collocated flux ``y = u_x(1, t)``.
+
+    Sensor and actuator at the same end. The output-injection gain is the controller
+    kernel's last row, ``p1(x) = k(1, x)``, for the same ``lam``: the observer kernel is the
+    transposed controller kernel, ``p(x, y) = k(y, x)``. The estimate's flux
+    ``u_hat_x(1) = (3 U - 4 u_hat_{n-2} + u_hat_{n-3}) / (2 h)``, with ``U`` its own feedback,
+    is implicit in each step. The measurement of the state at the end of a step depends on
+    the control of that step, so it is read after the step (``observe``, which
+    :func:`~nobackstep_tutorial.rd_simulate.simulate_rd` calls with every stored state) and
+    enters the next step extrapolated linearly from the last two readings (second order).
+
+    Parameters
+    ----------
+    lam, x, kernel, dt, initial_guess, startup
+        As in :class:`RdObserver`.
+    gain : array_like, shape (n,), optional
+        Output-injection gain; default ``kernel[-1]`` (``k(1, x)``).
+    initial_measurement : float, optional
+        Not used: the first reading comes from ``observe(0, u0)``.
+
+    Raises
+    ------
+    ValueError
+        As :class:`RdObserver`, and when a step is asked for before a measurement was read.
+    """
+
+    @staticmethod
+    def _default_gain(values: FloatArray, grid: FloatArray, kernel: ArrayLike) -> FloatArray:
+        """``k(1, x)``, the kernel's last row."""
+        return check_triangle(kernel, grid, "kernel")[-1].copy()
+
+    def _flux_row(self, h: float) -> FloatArray:
+        """``d`` with ``u_hat_x(1) ~ d . u_hat[1:-1]``, ``u_hat(1) = c . u_hat[1:-1]``."""
+        flux = 3.0 * self.row / (2.0 * h)
+        flux[-1] -= 4.0 / (2.0 * h)
+        flux[-2] += 1.0 / (2.0 * h)
+        return flux
+
+    def reset(self) -> None:
+        """Back to time 0, the initial guess and no measurement."""
+        super().reset()
+        self._readings: list[float] = []
+
+    def observe(self, t: float, u: FloatArray) -> None:
+        """Read ``y = u_x(1, t)`` from a stored state (``t`` the time of the latest step)."""
+        if abs(t - self._step * self.dt) > 1e-9 * max(1.0, t):
+            raise ValueError(
+                f"the observer reads the state at t = {self._step * self.dt:.6g}, got t = {t:.6g}"
+            )
+        values = np.asarray(u, dtype=np.float64)
+        reading = (3.0 * values[-1] - 4.0 * values[-2] + values[-3]) / (2.0 * self.h)
+        self._readings = [*self._readings[-1:], float(reading)]
+
+    def _reading_at(self, fraction: float) -> float:
+        """``y`` at ``t + fraction dt``, extrapolated from the last two readings."""
+        latest = self._readings[-1]
+        previous = self._readings[0]
+        return latest + fraction * (latest - previous)
+
+    def __call__(self, t: float, u: FloatArray) -> float:
+        """Advance the estimate with the readings so far and return ``U(t)``."""
+        step = self._step + 1
+        if abs(t - step * self.dt) > 1e-9 * max(1.0, t):
+            raise ValueError(
+                f"the observer expects the next step t = {step * self.dt:.6g}, got t = {t:.6g}"
+                " (same dt as the simulation? call reset() to start over)"
+            )
+        if len(self._readings) == 0:
+            raise ValueError("no measurement read yet: call observe(t, u) with the state at t")
+        v, p, dt = self._estimate, self._injection, self.dt
+        if self._step < self.startup:  # 2 E(dt/2)^2 - E(dt)
+            middle = lu_solve(self._half, v + 0.5 * dt * p * self._reading_at(0.5))
+            halves = lu_solve(self._half, middle + 0.5 * dt * p * self._reading_at(1.0))
+            new = 2.0 * halves - lu_solve(self._full, v + dt * p * self._reading_at(1.0))
+        else:  # Crank-Nicolson, the injection at the midpoint
+            rhs = v + 0.5 * dt * (self._generator @ v) + dt * p * self._reading_at(0.5)
+            new = lu_solve(self._half, rhs)
+        control = float(self.row @ new)
+        self._estimate, self._step = new, step
+        self._history.append(np.concatenate(([0.0], new, [control])))
+        return control

@@ -174,7 +174,10 @@ def simulate_rd(
         Backstepping kernel: ``U(t) = integral_0^1 k(1, y) u(y, t) dy``, implicit in every step.
     controller : callable, optional
         ``controller(t, u) -> float``, called once per step with the new state predicted with
-        the previous boundary value (``u[-1]``); for observers and learned feedback laws.
+        the previous boundary value (``u[-1]``); for observers and learned feedback laws. If
+        it also has a method ``observe(t, u)``, that is called with every state as stored
+        (``t = 0`` included), after the step's control has been applied: a sensor at the
+        actuated end reads its measurement there.
     dt : float, optional
         Time step, default ``h / 4``; ``dt max(lam) >= 1`` raises ``ValueError``.
     startup : int
@@ -255,6 +258,9 @@ def simulate_rd(
     boundary = float(state[-1]) if control is not None else 0.0
     if row is not None:
         boundary = float(row @ interior)
+    observe = getattr(control, "observe", None) if control is not None else None
+    if observe is not None:
+        observe(0.0, states[0].copy())
     for step in range(steps):
         starting = step < startup
         # A callable's new value is predicted as the previous one and corrected after the call.
@@ -278,4 +284,6 @@ def simulate_rd(
         states[step + 1, 1:-1] = new
         states[step + 1, -1] = new_boundary
         interior, boundary = new, new_boundary
+        if observe is not None:
+            observe(float(times[step + 1]), states[step + 1].copy())
     return Trajectory(t=times, x=grid, u=states)
