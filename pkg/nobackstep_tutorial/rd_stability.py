@@ -28,8 +28,8 @@ discrete kernel equations.
 
 :func:`rd_certificate` evaluates this rate, and the continuous residual's sizes of the
 proposition; :func:`rd_certify` takes the same decision for a batch at a fraction of the
-cost (a Cholesky factorization of ``-(G + G^T) / 2`` decides, an eigenvalue problem only
-where it fails); :func:`rd_epsilon_star` gives the a-priori accuracy that guarantees the
+cost (a Cholesky factorization of ``T^T (-(G + G^T) / 2) T = -(P M + M^T P) / 2``,
+``P = T^T T``, decides, with no solve; an eigenvalue problem only where it fails); :func:`rd_epsilon_star` gives the a-priori accuracy that guarantees the
 continuous certificate for every ``lam`` with ``|lam| <= lam_bar``;
 :func:`rd_closed_loop_rate` computes the exact growth rate of the semi-discrete closed loop
 for comparison.
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.linalg import solve_triangular
+from scipy.linalg import eigh, solve_triangular
 
 from .grids import FloatArray, check_grid, trapezoid_weights
 from .pide import check_triangle
@@ -146,40 +146,39 @@ def _grid_decay_rate(h: float) -> float:
     return float(4.0 * np.sin(0.5 * np.pi * h) ** 2 / h**2)
 
 
-def _transformed_generator(
+def _lyapunov_form(
     values: FloatArray, k_hat: FloatArray, grid: FloatArray, h: float
-) -> tuple[FloatArray, FloatArray]:
-    """``G = T M T^{-1}`` and ``T`` on the interior points (batched over leading axes).
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``S = -(P M + M^T P) / 2``, ``P = T^T T`` and ``T``, interior points (batched).
 
     ``M`` is the semi-discrete closed loop of
     :func:`~nobackstep_tutorial.rd_simulate.simulate_rd` (three-point Laplacian plus
     ``lam``, the feedback row ``c`` of
     :func:`~nobackstep_tutorial.rd_simulate.rd_feedback_row` in the last row) and
-    ``T = (I - K_hat W)`` restricted to the interior (``u_0 = 0``); with ``w = T u`` the
-    loop reads ``dw/dt = G w`` and ``w_0 = w_{n-1} = 0``. ``G`` comes from one triangular
-    solve, ``T^T G^T = (T M)^T``; a singular ``T`` gives non-finite entries.
+    ``T = (I - K_hat W)`` restricted to the interior (``u_0 = 0``). With ``w = T u`` and
+    ``G = T M T^{-1}``: ``u^T S u = -w^T G w``, so ``-(G + G^T) / 2 >= r I`` exactly when
+    ``S >= r P``; no inverse and no solve are needed.
     """
     triangle = _triangle_weights(grid.size, h)
     transform = (np.eye(grid.size) - k_hat * triangle)[..., 1:-1, 1:-1]
     gain = k_hat[..., -1, :] * triangle[-1]  # U = sum_j gain_j u_j, u_{n-1} = U included
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         row = gain[..., 1:-1] / (1.0 - gain[..., -1:])
-        product = transform * (-2.0 / h**2 + values[..., None, 1:-1])  # T @ M, by columns
-        product[..., :, 1:] += transform[..., :, :-1] / h**2
-        product[..., :, :-1] += transform[..., :, 1:] / h**2
-        product += transform[..., :, -1:] * row[..., None, :] / h**2
-        generator = solve_triangular(
-            np.swapaxes(transform, -1, -2),
-            np.swapaxes(product, -1, -2),
-            lower=False,
-            check_finite=False,
-        )
-    return np.swapaxes(generator, -1, -2), transform
+        gram = np.swapaxes(transform, -1, -2) @ transform
+        product = gram * (-2.0 / h**2 + values[..., None, 1:-1])  # P @ M, by columns
+        product[..., :, 1:] += gram[..., :, :-1] / h**2
+        product[..., :, :-1] += gram[..., :, 1:] / h**2
+        product += gram[..., :, -1:] * row[..., None, :] / h**2
+        form = -0.5 * (product + np.swapaxes(product, -1, -2))
+    return form, gram, transform
 
 
-def _symmetric_part(generator: FloatArray) -> FloatArray:
-    """``(G + G^T) / 2``."""
-    return 0.5 * (generator + np.swapaxes(generator, -1, -2))
+def _certified_rate(form: FloatArray, gram: FloatArray) -> float:
+    """The smallest ``r`` of ``S v = r P v``: ``-lambda_max((G + G^T) / 2)``."""
+    try:
+        return float(eigh(form, gram, eigvals_only=True, subset_by_index=[0, 0])[0])
+    except np.linalg.LinAlgError:  # P not positive definite: T singular
+        return -np.inf
 
 
 def _euclidean_norm(matrix: FloatArray) -> float:
@@ -216,11 +215,11 @@ def rd_certificate(
     if values.ndim != 1 or k_hat.ndim != 2:
         raise ValueError("rd_certificate takes one lam (n,) and one kernel (n, n)")
     threshold = _grid_decay_rate(h)
-    generator, transform = _transformed_generator(values, k_hat, grid, h)
+    form, gram, transform = _lyapunov_form(values, k_hat, grid, h)
     boundary = float(np.max(np.abs(k_hat[:, 0])))
     scale = max(float(np.max(np.abs(k_hat))), 1.0)
-    if np.all(np.isfinite(generator)):
-        rate = -float(np.linalg.eigvalsh(_symmetric_part(generator))[-1])
+    rate = _certified_rate(form, gram) if np.all(np.isfinite(form)) else -np.inf
+    if np.isfinite(rate):
         inverse_t = solve_triangular(transform, np.eye(transform.shape[0]), lower=True)
         overshoot = (_euclidean_norm(inverse_t), _euclidean_norm(transform))
     else:  # T singular: the transformation proves nothing
@@ -284,10 +283,12 @@ def rd_certify(
     """:func:`rd_certificate`'s decision for a batch of kernels, at a fraction of its cost.
 
     The certificate holds when ``(G + G^T) / 2`` is negative definite and ``k_hat(x, 0)``
-    vanishes. A Cholesky factorization of ``-(G + G^T) / 2`` decides definiteness without an
-    eigenvalue problem; only where it fails is the largest eigenvalue computed, so the
-    decision is :func:`rd_certificate`'s (up to rounding for a rate within rounding of
-    zero). The generators and the factorizations are batched.
+    vanishes. Definiteness is kept by the congruence with ``T``, so a Cholesky factorization
+    of ``S = -(P M + M^T P) / 2`` (``P = T^T T``, matrix products only) decides it without
+    an eigenvalue problem; only where it fails is the rate computed (a generalized
+    symmetric eigenvalue problem), so the decision is :func:`rd_certificate`'s (up to
+    rounding for a rate within rounding of zero). The forms and the factorizations are
+    batched.
 
     Parameters
     ----------
@@ -321,8 +322,7 @@ def rd_certify(
     decided = np.zeros(values.shape[0], dtype=bool)
     for first in range(0, values.shape[0], CERTIFY_CHUNK):  # chunks that stay in cache
         rows = slice(first, first + CERTIFY_CHUNK)
-        generator = _transformed_generator(values[rows], k_hat[rows], grid, h)[0]
-        negative = -_symmetric_part(generator)
+        negative, gram, _ = _lyapunov_form(values[rows], k_hat[rows], grid, h)
         finite = np.all(np.isfinite(negative), axis=(-2, -1))
         definite = np.zeros(negative.shape[0], dtype=bool)
         try:
@@ -338,12 +338,8 @@ def rd_certify(
         refine = finite & ~definite
         chunk = np.full(negative.shape[0], threshold)
         chunk[~finite] = np.inf
-        if refine.any():
-            try:
-                top = np.linalg.eigvalsh(-negative[refine])[..., -1]
-            except np.linalg.LinAlgError:  # no convergence: certainly not certified
-                top = np.full(int(refine.sum()), np.inf)
-            chunk[refine] = threshold + top
+        for index in np.flatnonzero(refine):
+            chunk[index] = threshold - _certified_rate(negative[index], gram[index])
         perturbation[rows], exact[rows], decided[rows] = chunk, refine | ~finite, definite
     boundary = np.max(np.abs(k_hat[..., :, 0]), axis=-1)
     scale = np.maximum(np.max(np.abs(k_hat), axis=(-2, -1)), 1.0)
