@@ -22,15 +22,16 @@ discrete transformation ``w = T u`` (``T = I - K_hat W``, trapezoid weights, int
 the same Lyapunov function ``|w|^2 / 2`` obeys ``d/dt |w|^2 / 2 = w^T G w`` with
 ``G = T M T^{-1}``, so ``r = -lambda_max((G + G^T) / 2)`` is a decay rate of ``w`` and
 ``||u(t)|| <= ||T^{-1}|| ||T|| e^{-r t} ||u(0)||`` holds for the semi-discrete loop exactly:
-``r`` never exceeds that loop's true decay rate. ``G`` is built from ``k_hat`` and ``lam``
+``r`` never exceeds that loop's true decay rate. ``G`` depends on ``k_hat`` and ``lam``
 alone; ``T M - L_h T`` (``L_h`` the Dirichlet three-point Laplacian) is the residual of the
 discrete kernel equations.
 
 :func:`rd_certificate` evaluates this rate, and the continuous residual's sizes of the
 proposition; :func:`rd_certify` takes the same decision for a batch at a fraction of the
 cost (a Cholesky factorization of ``T^T (-(G + G^T) / 2) T = -(P M + M^T P) / 2``,
-``P = T^T T``, decides, with no solve; an eigenvalue problem only where it fails); :func:`rd_epsilon_star` gives the a-priori accuracy that guarantees the
-continuous certificate for every ``lam`` with ``|lam| <= lam_bar``;
+``P = T^T T``, decides, with no solve; an eigenvalue problem only where it fails);
+:func:`rd_epsilon_star` gives the a-priori accuracy that guarantees the continuous
+certificate for every ``lam`` with ``|lam| <= lam_bar``;
 :func:`rd_closed_loop_rate` computes the exact growth rate of the semi-discrete closed loop
 for comparison.
 """
