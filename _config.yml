@@ -52,6 +52,7 @@ latex:
 sphinx:
   extra_extensions:
     - sphinx_proof
+    - sphinx_exercise
     - sphinx.ext.autodoc
     - sphinx.ext.napoleon
   local_extensions:
