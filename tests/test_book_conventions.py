@@ -145,3 +145,44 @@ def test_chapters_read_no_repository_paths(stem: str) -> None:
         f"{stem} reads {found.group()!r}: use nobackstep_tutorial.resources.benchmark_results "
         "or load_pretrained, which work wherever the package is installed"
     )
+
+
+EXERCISE = re.compile(r"^:{3,}\{exercise\}.*\n((?::[\w-]+:.*\n)*)", re.M)
+SOLUTION = re.compile(r"^:{3,}\{solution(?:-start)?\} *([\w-]+)", re.M)
+SOLUTION_END = re.compile(r"^:{3,}\{solution-end\}", re.M)
+
+
+@pytest.mark.parametrize("stem", numbered_chapters())
+def test_every_chapter_ends_with_four_solved_exercises(stem: str) -> None:
+    notebook, text = read(stem)
+    start = re.search(r"^## Exercises\s*$", text, re.M)
+    assert start, f"{stem} has no '## Exercises' section"
+    assert not re.search(r"^## ", text[start.end() :], re.M), (
+        f"{stem}: the exercises must be the chapter's last section"
+    )
+    labels = []
+    for match in EXERCISE.finditer(text):
+        label = re.search(r":label: *([\w-]+)", match.group(1))
+        assert label, f"{stem}: an exercise without :label:"
+        labels.append(label.group(1))
+    assert len(labels) >= 4, f"{stem} has {len(labels)} exercises, at least four are needed"
+    assert len(set(labels)) == len(labels), f"{stem}: two exercises share a label"
+    solved = SOLUTION.findall(text)
+    for label in labels:
+        assert solved.count(label) == 1, f"{stem}: exercise {label} needs exactly one solution"
+    gated = len(re.findall(r"^:{3,}\{solution-start\}", text, re.M))
+    assert gated == len(SOLUTION_END.findall(text)), f"{stem}: a solution-start without end"
+    # every gated solution runs code and ends with a hidden check that can fail
+    current, checked = None, {}
+    for cell in notebook.cells:
+        if cell.cell_type == "markdown":
+            for match in re.finditer(
+                r"^:{3,}\{solution-start\} *([\w-]+)|^:{3,}\{solution-end\}", cell.source, re.M
+            ):
+                current = match.group(1)
+                if current:
+                    checked[current] = False
+        elif current and "remove-cell" in cell.metadata.get("tags", []):
+            checked[current] = checked[current] or "assert" in cell.source
+    unchecked = [label for label, ok in checked.items() if not ok]
+    assert not unchecked, f"{stem}: solutions without a hidden assert cell: {unchecked}"
