@@ -13,7 +13,10 @@ Three discretizations of (K) are offered by :func:`solve_kernel`:
     discrete equations are the power-series identity
     ``K(z) (1 + h beta_0 / 2 - h B(z)) = -(1 - h beta_0 / 2) B(z)`` with
     ``B(z) = sum_i beta_i z^i`` and ``K(z) = sum_i k_i z^i``, which is solved by one
-    power-series division in O(n log n) operations.
+    power-series division in O(n log n) operations. A single kernel on up to 2,049 points
+    is solved instead by the same equations as a linear recurrence in compiled code
+    (:func:`series_quotient`, ``O(n^2)`` multiply-adds), which is faster there than the
+    FFT's Newton iteration with its many small products.
 ``"richardson"`` (fourth order)
     The trapezoid solution on the grid and on the grid refined twice, combined as
     ``(4 k_{h/2} - k_h) / 3``. The trapezoid error of a smooth convolution equation expands
@@ -34,12 +37,14 @@ For a constant ``beta = b`` the trapezoid equations are the recurrence
 ``k_(i+1) = r(h b) k_i`` with the amplification ``r(z) = (1 + z/2) / (1 - z/2)`` in place of
 the exact ``e^z``, so the discrete kernel ``-b r^i`` is off by the factor
 ``exp((n - 1) (log r(z) - z)) ~ exp(b^3 h^2 / 12)`` at ``x = 1``. :func:`solve_kernel`
-evaluates that worst case for the constants at the extremes of ``beta``; where it exceeds 1 %,
-the kernel is solved again on the grid refined twice, and a change of more than 1 % of its
-size gives an :class:`~nobackstep_tutorial.validation.UnderResolvedWarning` that names the
-grid which would bring the worst case below 0.1 %. It refuses ``h beta(0) >= 2``:
-the equations are singular there (``r`` is infinite), and beyond it every step flips the
-kernel's sign, so no digit can be trusted.
+bounds that worst case a priori from ``h max|beta|`` (:func:`error_bound`, one ``artanh``)
+and, only where the bound exceeds 1 %, evaluates it for the constants at the extremes of
+``beta``; where that exceeds 1 %, the kernel is solved again on the grid refined twice, and
+a change of more than 1 % of its size gives an
+:class:`~nobackstep_tutorial.validation.UnderResolvedWarning` that names the grid which
+would bring the worst case below 0.1 %. It refuses ``h beta(0) >= 2``: the equations are
+singular there (``r`` is infinite), and beyond it every step flips the kernel's sign, so
+no digit can be trusted.
 Kernels that can grow by many orders of magnitude over [0, 1] (worst case ``r^(n - 1) >
 1e8``) defeat the FFT, whose rounding errors are relative to the largest coefficient: their
 small values near ``x = 0`` would carry large relative errors. They are solved by
@@ -56,6 +61,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
+from scipy.signal import lfilter
 
 from .grids import (
     FloatArray,
@@ -203,12 +209,46 @@ def _count(n: int) -> str:
     return f"{n:,}" if n < 1e9 else f"{float(n):.3g}"
 
 
-def check_resolution(values: FloatArray, n: int, method: str) -> tuple[float, float]:
-    """Refuse a kernel the grid cannot carry at all; return the worst case of the rest.
+def error_bound(beta_bar: float, n: int, method: str = "trapezoid") -> float:
+    """A cheap upper bound of :func:`predicted_relative_error` over ``|b| <= beta_bar``.
 
-    Returns ``(error, b)``: the larger :func:`predicted_relative_error` of the constants at the
-    extremes of ``beta`` and that constant (zero error for the rectangle rule, which is first
-    order by design).
+    The trapezoid recurrence of a constant ``b`` grows by ``r(z)`` per step against the exact
+    ``e^z``, ``z = h b``; over the ``n - 1`` steps the two differ by the factor ``e^(s E x)``
+    with ``E = (n - 1) (2 artanh(|z| / 2) - |z|)`` (``log r(z) = 2 artanh(z / 2)``), which
+    grows with ``|z|``. Relative to ``max |k|`` the error is then at most ``expm1(E)`` for
+    either sign of ``b``; Richardson's combination is bounded by the sum of its two parts,
+    ``(4 expm1(E_{h/2}) + expm1(E_h)) / 3``. ``inf`` where ``h beta_bar >= 2``. One
+    ``artanh`` per grid, against the 2,049-point evaluation of the exact prediction.
+    """
+    h = 1.0 / (n - 1)
+    z = h * abs(beta_bar)
+    if z >= 2.0:
+        return math.inf
+
+    def exponent(zz: float, steps: int) -> float:
+        return steps * (2.0 * math.atanh(0.5 * zz) - zz)
+
+    coarse = exponent(z, n - 1)
+    if coarse > 700.0:
+        return math.inf
+    if method == "richardson":
+        return (4.0 * math.expm1(exponent(0.5 * z, 2 * (n - 1))) + math.expm1(coarse)) / 3.0
+    return math.expm1(coarse)
+
+
+#: The worst-case relative error from which :func:`solve_kernel` looks at the actual kernel.
+RESOLUTION_LIMIT = 1e-2
+
+
+def check_resolution(values: FloatArray, n: int, method: str) -> tuple[float, float]:
+    """Refuse a kernel the grid cannot carry at all; bound the worst case of the rest.
+
+    Returns ``(error, b)``. The cheap a-priori bound :func:`error_bound` of the constant
+    ``b = max |beta|`` decides first: where it is at most ``RESOLUTION_LIMIT`` (1 %), it is
+    returned with that ``b``. Only where it is inconclusive is the exact
+    :func:`predicted_relative_error` evaluated for the constants at the extremes of ``beta``,
+    and the larger one is returned with its constant. Zero error for the rectangle rule,
+    which is first order by design.
 
     Raises
     ------
@@ -225,7 +265,6 @@ def check_resolution(values: FloatArray, n: int, method: str) -> tuple[float, fl
     beta_bar = float(np.max(np.abs(values))) if values.size else 0.0
     starts = values[..., 0]
     h = 1.0 / (n - 1)
-    needed = _count(points_needed(beta_bar, "trapezoid"))
     spacings = (h, h / 2) if method == "richardson" else (h,)
     singular = method in ("trapezoid", "richardson") and any(
         np.any(np.abs(1.0 - 0.5 * step * starts) < 1e-9) for step in spacings
@@ -233,6 +272,7 @@ def check_resolution(values: FloatArray, n: int, method: str) -> tuple[float, fl
     divergent = method == "series" and bool(np.any(0.5 * h * np.abs(starts) >= 1.0))
     if singular or divergent:
         what = "the trapezoid equations are singular" if singular else "the series diverges"
+        needed = _count(points_needed(beta_bar, "trapezoid"))
         raise ValueError(
             f"beta is too large for this grid: with h = {h:.3g} and beta(0) up to "
             f"{float(np.max(np.abs(starts))):.4g}, {what} (h beta(0) / 2 = "
@@ -242,6 +282,7 @@ def check_resolution(values: FloatArray, n: int, method: str) -> tuple[float, fl
         )
     if method == "rectangle":
         if h * float(np.max(-values, initial=0.0)) >= 1.0:
+            needed = _count(points_needed(beta_bar, "trapezoid"))
             warnings.warn(
                 f"the grid does not resolve this kernel: h * max(-beta) >= 1, where the "
                 f"rectangle rule's amplification 1 + h b is not positive; use at least "
@@ -250,6 +291,9 @@ def check_resolution(values: FloatArray, n: int, method: str) -> tuple[float, fl
                 stacklevel=3,
             )
         return 0.0, 0.0  # first order by design otherwise: the comparison shows its error
+    bound = error_bound(beta_bar, n, method)
+    if bound <= RESOLUTION_LIMIT:  # decided a priori: no grid of 2,049 exponentials needed
+        return bound, beta_bar
     extremes = (float(np.max(values)), float(np.min(values))) if values.size else (0.0, 0.0)
     errors = [predicted_relative_error(b, n, method) for b in extremes]
     return max(errors), extremes[int(np.argmax(errors))]
@@ -296,6 +340,52 @@ def warn_if_unresolved(
 Solver = Callable[[FloatArray, float], FloatArray]
 # Worst-case growth of the kernel over [0, 1] beyond which the FFT solve is not trusted.
 _FFT_GROWTH_LIMIT = 1e8
+# A single kernel on at most this many points is solved by the compiled recurrence
+# (:func:`forward_substitution`), which is faster there than the FFT's Newton iteration;
+# batches, and longer grids, go through the FFT.
+_DIRECT_POINTS = 2049
+# Batches of at most this many rows are solved by the compiled recurrence row after row;
+# larger ones by the recurrence vectorized over the batch.
+_DIRECT_ROWS = 16
+# Block length of :func:`series_quotient`.
+_BLOCK = 128
+
+
+def series_quotient(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
+    """First ``n`` coefficients of ``N(z) / D(z)`` by forward substitution, in compiled code.
+
+    The coefficients solve the lower-triangular Toeplitz system ``sum_j d_(i-j) q_j = n_i``,
+    a linear recurrence: :func:`scipy.signal.lfilter` runs it within blocks of 128
+    coefficients, and the history of the earlier blocks enters each block's right-hand side
+    as one ``np.convolve`` (``O(n^2)`` multiply-adds in all). Each coefficient is computed
+    from its own terms, so a fast-growing quotient keeps its small coefficients accurate
+    (unlike the FFT, whose rounding is relative to the largest).
+
+    Parameters
+    ----------
+    numerator, denominator : ndarray, shape (n,)
+        Coefficients ``n_i`` and ``d_i``.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The quotient's coefficients; NaN where ``d_0 = 0`` (the system is singular).
+    """
+    n = numerator.shape[-1]
+    if denominator[0] == 0:
+        return np.full(n, np.nan)
+    quotient = np.empty(n)
+    block = min(_BLOCK, n)
+    quotient[:block] = lfilter([1.0], denominator[:block], numerator[:block])
+    start = block
+    while start < n:
+        stop = min(start + _BLOCK, n)
+        history = np.convolve(quotient[:start], denominator[1:stop], "valid")
+        quotient[start:stop] = lfilter(
+            [1.0], denominator[: stop - start], numerator[start:stop] - history
+        )
+        start = stop
+    return quotient
 
 
 def forward_substitution(beta: FloatArray, h: float, method: str = "trapezoid") -> FloatArray:
@@ -305,7 +395,9 @@ def forward_substitution(beta: FloatArray, h: float, method: str = "trapezoid") 
     with ``k_0 = -beta_0`` (the rectangle rule: ``k_i = -beta_i + h sum_{j<i} beta_{i-j} k_j``).
     The FFT's rounding errors are relative to the largest coefficient, so a kernel that grows
     by many orders of magnitude over [0, 1] loses its small values there; each step of this
-    recurrence is instead accurate relative to its own terms.
+    recurrence is instead accurate relative to its own terms. A batch of up to 16 rows is
+    solved one row at a time in compiled code (:func:`series_quotient` on the power series of
+    the module notes), a larger one by the recurrence vectorized over the batch.
 
     Parameters
     ----------
@@ -321,9 +413,17 @@ def forward_substitution(beta: FloatArray, h: float, method: str = "trapezoid") 
     ndarray, shape (..., n)
     """
     rows = beta.reshape(-1, beta.shape[-1])
+    rectangle = method == "rectangle"
+    if rows.shape[0] <= _DIRECT_ROWS:
+        kernel = np.empty_like(rows)
+        for row, values in zip(kernel, rows, strict=True):
+            half = 0.0 if rectangle else 0.5 * h * values[0]
+            denominator = -h * values
+            denominator[0] = 1.0 - half
+            row[:] = series_quotient(-(1.0 - half) * values, denominator)
+        return kernel.reshape(beta.shape)
     kernel = np.empty_like(rows)
     kernel[:, 0] = -rows[:, 0]
-    rectangle = method == "rectangle"
     diagonal = 1.0 if rectangle else 1.0 - 0.5 * h * rows[:, 0]
     for i in range(1, rows.shape[-1]):
         history = np.einsum("bj,bj->b", rows[:, i - 1 : 0 : -1], kernel[:, 1:i])
@@ -336,7 +436,8 @@ def _solve(solve: Solver, beta: FloatArray, h: float, method: str) -> FloatArray
     """``solve(beta, h)`` by FFT, or by :func:`forward_substitution` for fast-growing rows.
 
     A row whose worst-case growth ``amplification(h max|beta|)^(n - 1)`` exceeds
-    ``_FFT_GROWTH_LIMIT`` is solved by the recurrence (module notes).
+    ``_FFT_GROWTH_LIMIT`` is solved by the recurrence (module notes), and so is a single row
+    on at most ``_DIRECT_POINTS`` points, where the compiled recurrence is the faster.
 
     Raises
     ------
@@ -348,6 +449,8 @@ def _solve(solve: Solver, beta: FloatArray, h: float, method: str) -> FloatArray
     peaks = np.max(np.abs(rows), axis=-1)
     growth = (n - 1) * np.log([abs(amplification(h * peak, method)) for peak in peaks])
     direct = growth > math.log(_FFT_GROWTH_LIMIT)
+    if rows.shape[0] == 1 and n <= _DIRECT_POINTS:
+        direct[:] = True
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         if not np.any(direct):
             result = solve(beta, h)
@@ -525,7 +628,7 @@ def solve_kernel(beta: ArrayLike, x: ArrayLike, method: KernelMethod = "trapezoi
         kernel = _solve(_kernel_trapezoid, values, h, "trapezoid")
     else:
         kernel = _kernel_richardson(values, grid, h)
-    if worst_error > 1e-2:  # the worst case is not resolved: how far off is this kernel?
+    if worst_error > RESOLUTION_LIMIT:  # the worst case is not resolved: how far off?
         warn_if_unresolved(values, grid, method, kernel, worst)
     return kernel
 
