@@ -25,6 +25,7 @@ Its data, recipe and trainer are in :mod:`~nobackstep_tutorial.learning.beta_to_
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -44,8 +45,9 @@ def coarse_remainder(beta: ArrayLike, stride: int) -> FloatArray:
 
     The trapezoid solve of the kernel equation on every ``stride``-th grid point (second
     order, :func:`~nobackstep_tutorial.kernels.forward_substitution`), then a cubic spline
-    of the remainder ``k + beta`` (smooth: a convolution) back to every grid point. Only the
-    remainder is interpolated, never ``beta`` itself.
+    of the remainder ``k + beta`` (smooth: a convolution) back to every grid point, applied
+    as a cached matrix (:func:`spline_prolongation`). Only the remainder is interpolated,
+    never ``beta`` itself.
 
     Parameters
     ----------
@@ -72,15 +74,29 @@ def coarse_remainder(beta: ArrayLike, stride: int) -> FloatArray:
         raise ValueError(
             f"stride {stride} must divide n - 1 = {n - 1} and leave at least 4 coarse points"
         )
-    x = np.linspace(0.0, 1.0, n)
-    coarse_x = x[::stride]
     coarse_beta = values[..., ::stride]
     # the trapezoid equations solved row by row: the same solution as solve_kernel's, without
     # its resolution check (the coarse grid is coarse on purpose; the network corrects it)
     with np.errstate(all="ignore"):
-        coarse = forward_substitution(coarse_beta, float(coarse_x[1]), "trapezoid")
+        coarse = forward_substitution(coarse_beta, stride / (n - 1), "trapezoid")
     remainder = coarse.reshape(coarse_beta.shape) + coarse_beta
-    return CubicSpline(coarse_x, remainder, axis=-1)(x)
+    return remainder @ spline_prolongation(n, stride).T
+
+
+@functools.lru_cache(maxsize=8)
+def spline_prolongation(n: int, stride: int) -> FloatArray:
+    """The cubic spline from every ``stride``-th point of ``np.linspace(0, 1, n)`` to all.
+
+    The not-a-knot spline is linear in its data, so it is the matrix ``P`` of shape
+    ``(n, (n - 1) / stride + 1)`` whose columns are the splines through the unit vectors
+    (:class:`scipy.interpolate.CubicSpline`); ``values @ P.T`` prolongs a batch at the cost
+    of one product, without building a spline per call. Cached, read-only.
+    """
+    x = np.linspace(0.0, 1.0, n)
+    coarse_x = x[::stride]
+    matrix = CubicSpline(coarse_x, np.eye(coarse_x.size), axis=0)(x)
+    matrix.setflags(write=False)
+    return matrix
 
 
 @saveable("coarse_correction")
