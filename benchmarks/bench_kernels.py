@@ -17,6 +17,13 @@ Solvers compared:
 * ``trapezoid``, ``richardson``, ``rectangle``: the package's power-series solvers
   (``rectangle`` is the left-rectangle rule on the book's grid).
 
+Side by side (``side by side`` rows): the solver of commit ``c99cde4`` (before the fast
+path and the a-priori resolution bound), kept here as :func:`solve_kernel_c99cde4`, and
+today's :func:`~nobackstep_tutorial.solve_kernel`, timed alternately in one run, one kernel
+and a batch of a thousand at ``n = 1001``; each row carries the ratio of today's time to the
+old one. Absolute times follow the machine and its load, the ratio much less. The script
+runs NumPy's BLAS on one thread.
+
 ``--only NAME`` (repeatable) re-measures the single-kernel rows of the named solvers and puts
 them into the existing results file in place of the old ones, each with its own date and load
 average: on a shared machine a short quiet moment is enough for a few rows.
@@ -25,11 +32,18 @@ average: on a shared machine a short quiet moment is enough for a few rows.
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy loads its BLAS
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 from timing import median_seconds, merge_results, print_table, write_results
 
-from nobackstep_tutorial import chebyshev_beta, simulate, solve_kernel
+from nobackstep_tutorial import chebyshev_beta, kernels, simulate, solve_kernel
+from nobackstep_tutorial.grids import check_grid, check_values
 from nobackstep_tutorial.published import published_grid, rectangle_kernel_loops
 
 
@@ -43,6 +57,94 @@ def trapezoid_row_recursion(beta: np.ndarray, dx: float) -> np.ndarray:
         inner = np.einsum("bj,bj->b", beta[:, i - 1 : 0 : -1], kernel[:, 1:i])
         kernel[:, i] = (-beta[:, i] + dx * (0.5 * beta[:, i] * kernel[:, 0] + inner)) / scale
     return kernel
+
+
+def solve_kernel_c99cde4(beta: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The trapezoid solver as it was at commit ``c99cde4``, for the side-by-side rows.
+
+    Its resolution guard computed the grid it would name in a message at every call
+    (:func:`~nobackstep_tutorial.kernels.points_needed`, a bisection over
+    :func:`~nobackstep_tutorial.kernels.predicted_relative_error`) and evaluated the exact
+    worst case for both extremes of ``beta``; every kernel then went through the FFT's
+    Newton iteration (:func:`~nobackstep_tutorial.kernels.series_reciprocal`), the
+    recurrence only for fast-growing rows. The refusals are left out (the benchmark's
+    plants are resolved); the functions it called are unchanged in the package.
+    """
+    grid, h = check_grid(x)
+    values = check_values(beta, grid, "beta")
+    n = grid.size
+    beta_bar = float(np.max(np.abs(values)))
+    kernels.points_needed(beta_bar, "trapezoid")  # the message's grid, computed every call
+    starts = values[..., 0]
+    if np.any(np.abs(1.0 - 0.5 * h * starts) < 1e-9):
+        raise ValueError("the trapezoid equations are singular")
+    extremes = (float(np.max(values)), float(np.min(values)))
+    errors = [kernels.predicted_relative_error(b, n, "trapezoid") for b in extremes]
+    worst_error, worst = max(errors), extremes[int(np.argmax(errors))]
+    rows = values.reshape(-1, n)
+    peaks = np.max(np.abs(rows), axis=-1)
+    growth = (n - 1) * np.log([abs(kernels.amplification(h * p, "trapezoid")) for p in peaks])
+    direct = growth > math.log(1e8)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        if not np.any(direct):
+            kernel = kernels._kernel_trapezoid(values, h)
+        else:
+            kernel = np.empty_like(rows)
+            if not np.all(direct):
+                kernel[~direct] = kernels._kernel_trapezoid(rows[~direct], h)
+            kernel[direct] = trapezoid_row_recursion(rows[direct], h)
+            kernel = kernel.reshape(values.shape)
+    if worst_error > 1e-2:
+        kernels.warn_if_unresolved(values, grid, "trapezoid", kernel, worst)
+    return kernel
+
+
+def alternate_seconds(works: dict[str, object], repeats: int) -> dict[str, float]:
+    """Median time of each of ``works``, called in turn in every round (same load for all)."""
+    samples: dict[str, list[float]] = {name: [] for name in works}
+    for work in works.values():
+        work()  # warm-up
+    for _ in range(repeats):
+        for name, work in works.items():
+            start = time.perf_counter()
+            work()
+            samples[name].append(time.perf_counter() - start)
+    return {name: float(np.median(times)) for name, times in samples.items()}
+
+
+def side_by_side_rows(quick: bool) -> list[dict]:
+    """The old and today's trapezoid solver at ``n = 1001``, one kernel and a thousand."""
+    x = np.linspace(0, 1, 1001)
+    rows = []
+    for batch in (1, 50 if quick else 1000):
+        if batch == 1:
+            beta = chebyshev_beta(x, 7.35)
+        else:
+            beta = chebyshev_beta(x, np.linspace(2, 10, batch))
+        repeats = (5 if quick else 400) if batch == 1 else (1 if quick else 7)
+        exact = solve_kernel_c99cde4(beta, x)
+        difference = float(np.max(np.abs(solve_kernel(beta, x) - exact)) / np.max(np.abs(exact)))
+        seconds = alternate_seconds(
+            {
+                "c99cde4": lambda b=beta: solve_kernel_c99cde4(b, x),
+                "today": lambda b=beta: solve_kernel(b, x),
+            },
+            repeats,
+        )
+        for version in ("c99cde4", "today"):
+            rows.append(
+                {
+                    "task": f"side by side: kernel, trapezoid, {version}",
+                    "n": x.size,
+                    "batch": batch,
+                    "seconds": seconds[version],
+                    "error": difference if version == "today" else 0.0,
+                    "error_of": "max |today - c99cde4| / max |k|",
+                    "ratio_to_c99cde4": seconds[version] / seconds["c99cde4"],
+                    "load_before": os.getloadavg()[0],
+                }
+            )
+    return rows
 
 
 CLOSED_FORMS = (
@@ -161,8 +263,9 @@ def main(quick: bool, only: tuple[str, ...] = ()) -> None:
         tasks = {f"kernel, {name}" for name in only}
         print("merged into", merge_results("kernels", rows, tasks, quick))
         return
-    rows = kernel_rows(quick) + simulation_rows(quick)
-    print_table(rows)
+    rows = side_by_side_rows(quick) + kernel_rows(quick) + simulation_rows(quick)
+    print_table([r for r in rows if not r["task"].startswith("side")])
+    print_table([r for r in rows if r["task"].startswith("side")])
     print("written to", write_results("kernels", rows, quick))
 
 
