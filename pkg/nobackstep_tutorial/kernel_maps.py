@@ -19,9 +19,8 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .grids import FloatArray, integrate
+from .grids import FloatArray, convolve, integrate
 from .kernels import solve_kernel
-from .stability import kernel_residual
 
 KernelMap = Callable[[FloatArray], ArrayLike]
 
@@ -103,7 +102,8 @@ class CheckedKernelMap:
         self.times.append(t)
         if self.check:
             start = time.perf_counter()
-            delta = kernel_residual(beta_hat, kernel, self.x)
+            # kernel_residual without re-validating the grid and the arrays at every step
+            delta = kernel + beta_hat - convolve(beta_hat, kernel, self.h)
             self.residual.append(float(np.sqrt(integrate(delta**2, self.h))))
             self.residual_sup.append(float(np.max(np.abs(delta))))
             self.check_seconds += time.perf_counter() - start
