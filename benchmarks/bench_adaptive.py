@@ -6,13 +6,20 @@ book's ``beta = 6 cos(3 arccos x)`` (open-loop unstable), the loop starts from
 
 * ``per call``: the median time of one kernel from each kernel map and of the run-time check
   (:func:`nobackstep_tutorial.kernel_residual`), on an estimate taken from a run (a function
-  from no one-parameter family, which is what the loop feeds the map);
+  from no one-parameter family, which is what the loop feeds the map). The solver of commit
+  ``c99cde4`` (``bench_kernels.solve_kernel_c99cde4``) is timed beside today's, alternately
+  in the same run; with an operator, its call is taken apart (``per call, part``): the
+  coarse guess, the network given the guess, its own check
+  (:func:`nobackstep_tutorial.kernel_check.check_kernels`), and the rest (validation and
+  conversions) as the difference to the whole call;
 * ``adaptive run``: the whole simulation, with the shares of its wall time spent in the
   kernel map and in the check, for both designs, with the kernel recomputed every step
   (for the solver also with the run-time check, which is on by default only for a learned
-  operator), every ten steps, and frozen at the initial estimate. ``seconds`` is wall time,
-  ``cpu_seconds`` the processor time of the run and ``load_before`` the one-minute load
-  average when it started: on the shared two-core machine the wall time grows with the load.
+  operator), every ten steps, and frozen at the initial estimate. A learned operator runs
+  with the loop's run-time residual of every kernel and its own check off (the loop checks
+  each kernel once), and once more with both. ``seconds`` is wall time, ``cpu_seconds`` the
+  processor time of the run and ``load_before`` the one-minute load average when it
+  started: on the shared two-core machine the wall time grows with the load.
 
 Kernel maps: the package's second-order solver, and, with ``--operator NAME``, a learned
 operator loaded with :func:`nobackstep_tutorial.load_pretrained` (batch 1, one torch thread)
@@ -27,10 +34,15 @@ import math
 import os
 import time
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy loads its BLAS
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import numpy as np
+from bench_kernels import alternate_seconds, solve_kernel_c99cde4
 from timing import median_seconds, print_table, write_results
 
 from nobackstep_tutorial import chebyshev_beta, kernel_residual, simulate_adaptive, solve_kernel
+from nobackstep_tutorial.kernel_check import check_kernels
 
 GAMMA = 3.0  # the book's gamma = 3 plant, open-loop growth rate 0.73
 T_END = 20.0
@@ -54,18 +66,81 @@ def estimate_snapshot(x: np.ndarray) -> np.ndarray:
 
 def per_call_rows(x: np.ndarray, maps: dict[str, object], quick: bool) -> list[dict]:
     beta_hat = estimate_snapshot(x)
-    repeats = 5 if quick else 200
+    repeats = 5 if quick else 400
     rows = []
-    for name, kernel_map in maps.items():
-        call = (
-            (lambda: solve_kernel(beta_hat, x))
-            if kernel_map == "solver"
-            else (lambda m=kernel_map: m(beta_hat))
+    solver = alternate_seconds(
+        {
+            "c99cde4": lambda: solve_kernel_c99cde4(beta_hat, x),
+            "solver": lambda: solve_kernel(beta_hat, x),
+        },
+        repeats,
+    )
+    for name in ("solver", "c99cde4"):
+        rows.append(
+            row(
+                "per call: kernel",
+                x.size,
+                "solver" if name == "solver" else "solver at c99cde4",
+                "-",
+                solver[name],
+                ratio_to_solver=solver[name] / solver["solver"],
+            )
         )
-        rows.append(row("per call: kernel", x.size, name, "-", median_seconds(call, repeats)))
     kernel = solve_kernel(beta_hat, x)
+    for name, operator in maps.items():
+        if name == "solver":
+            continue
+        rows += operator_rows(name, operator, beta_hat, kernel, repeats, solver["solver"])
     check = median_seconds(lambda: kernel_residual(beta_hat, kernel, x), repeats)
     rows.append(row("per call: run-time check", x.size, "-", "-", check))
+    return rows
+
+
+def operator_rows(
+    name: str, operator, beta_hat: np.ndarray, kernel: np.ndarray, repeats: int, solver: float
+) -> list[dict]:
+    """One call of a learned operator at batch 1, whole and taken apart (module notes)."""
+    import torch
+
+    network, batch = operator.network, beta_hat[None]
+    tensor = torch.as_tensor(batch, dtype=operator.dtype)
+    guess = network.guess(batch) if hasattr(network, "guess") else None
+    answer = operator(beta_hat, check=False)[None]
+
+    def network_only():
+        with torch.no_grad():
+            return network(tensor) if guess is None else network(tensor, guess=guess)
+
+    works = {
+        "whole call, self-checked": lambda: operator(beta_hat),
+        "whole call, unchecked": lambda: operator(beta_hat, check=False),
+        "network given the guess": network_only,
+        "its own check": lambda: check_kernels(
+            batch, answer, operator.x, tolerance=operator.check_tolerance
+        ),
+        "solver": lambda: solve_kernel(beta_hat, operator.x),
+    }
+    if guess is not None:
+        works["coarse guess"] = lambda: network.guess(batch)
+    seconds = alternate_seconds(works, repeats)
+    parts = ("coarse guess", "network given the guess", "its own check")
+    rest = seconds["whole call, self-checked"] - sum(seconds.get(p, 0.0) for p in parts)
+    seconds["rest (validation, conversions)"] = rest
+    rows = []
+    for part, value in seconds.items():
+        if part == "solver":
+            continue
+        task = "per call: kernel" if part.startswith("whole") else "per call, part"
+        rows.append(
+            row(
+                f"{task}: {part}",
+                operator.x.size,
+                name,
+                "-",
+                value,
+                ratio_to_solver=value / seconds["solver"],
+            )
+        )
     return rows
 
 
@@ -76,6 +151,7 @@ def run_rows(x: np.ndarray, maps: dict[str, object], t_end: float) -> list[dict]
     cases = [(name, design, 1, None) for name in maps for design in ("passive", "lyapunov")]
     cases += [("solver", "passive", 1, True), ("solver", "passive", 10, None)]
     cases += [("solver", "passive", None, None)]
+    cases += [(name + " self-checked", "passive", 1, None) for name in maps if name != "solver"]
     for name, design, every, check in cases:
         steps = round(t_end * (x.size - 1))
         load = os.getloadavg()[0]
@@ -85,7 +161,7 @@ def run_rows(x: np.ndarray, maps: dict[str, object], t_end: float) -> list[dict]
             x,
             u0,
             t_end,
-            kernel_map=maps[name],
+            kernel_map=kernel_map(maps, name),
             design=design,
             kernel_every=every,
             check=check,
@@ -95,11 +171,12 @@ def run_rows(x: np.ndarray, maps: dict[str, object], t_end: float) -> list[dict]
         norms = run.l2() / run.l2()[0]
         label = {1: "every step", 10: "every 10 steps", None: "frozen"}[every]
         label += ", with run-time check" if run.check_seconds > 0 else ""
+        label += " and the operator's own" if name.endswith("self-checked") else ""
         rows.append(
             row(
                 f"adaptive run to t = {t_end:g}, kernel {label}",
                 x.size,
-                name,
+                name.removesuffix(" self-checked"),
                 design,
                 run.wall_seconds,
                 cpu_seconds=cpu_seconds,
@@ -115,6 +192,16 @@ def run_rows(x: np.ndarray, maps: dict[str, object], t_end: float) -> list[dict]
     return rows
 
 
+def kernel_map(maps: dict[str, object], name: str):
+    """The map of ``name``: a learned operator with its own check off, unless self-checked."""
+    if name == "solver":
+        return "solver"
+    if name.endswith(" self-checked"):
+        return maps[name.removesuffix(" self-checked")]
+    operator = maps[name]
+    return lambda beta_hat: operator(beta_hat, check=False)
+
+
 def row(task: str, n: int, kernel_map: str, design: str, seconds: float, **extra) -> dict:
     """One table row; the columns of whole runs are blank (``-``) for per-call rows."""
     columns = (
@@ -125,6 +212,7 @@ def row(task: str, n: int, kernel_map: str, design: str, seconds: float, **extra
         "check_share",
         "final_ratio",
         "peak_ratio",
+        "ratio_to_solver",
     )
     return {
         "task": task,
