@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nobackstep_tutorial import backstepping_control, chebyshev_beta, solve_kernel
-from nobackstep_tutorial.kernels import series_reciprocal
+from nobackstep_tutorial import backstepping_control, chebyshev_beta, kernels, solve_kernel
+from nobackstep_tutorial.kernels import series_quotient, series_reciprocal
 
 # (beta, exact kernel) pairs from the Laplace-domain formula k = L^{-1}{B / (B - 1)}
 CLOSED_FORMS = {
@@ -92,6 +92,45 @@ def test_series_reciprocal_inverts_power_series() -> None:
     expected = np.zeros(37)
     expected[0] = 1.0
     assert np.allclose(product, expected, atol=1e-12)
+
+
+def test_series_quotient_solves_the_triangular_toeplitz_system_across_blocks() -> None:
+    rng = np.random.default_rng(1)
+    n = 3 * kernels._BLOCK + 17  # several blocks and a short last one
+    d = rng.normal(size=n) * 0.9 ** np.arange(n)
+    d[0] = 1.5
+    numerator = rng.normal(size=n)
+    matrix = np.array([[d[i - j] if j <= i else 0.0 for j in range(n)] for i in range(n)])
+    reference = np.linalg.solve(matrix, numerator)
+    quotient = series_quotient(numerator, d)
+    assert np.max(np.abs(quotient - reference)) < 1e-10 * np.max(np.abs(reference))
+    assert np.all(np.isnan(series_quotient(numerator, np.r_[0.0, d[1:]])))
+
+
+@pytest.mark.parametrize("n", [201, 1001, 2049])
+def test_one_kernel_by_recurrence_equals_the_fft_solve(n: int) -> None:
+    x = np.linspace(0, 1, n)
+    beta = chebyshev_beta(x, 7.35)
+    fft = kernels._kernel_trapezoid(beta.copy(), x[1])  # the batch path
+    single = solve_kernel(beta, x)  # the compiled recurrence
+    assert np.max(np.abs(single - fft)) < 1e-13 * np.max(np.abs(fft))
+    pair = solve_kernel(np.stack([beta, -beta]), x)  # a batch goes through the FFT
+    assert np.max(np.abs(pair[0] - single)) < 1e-13 * np.max(np.abs(fft))
+
+
+@pytest.mark.parametrize("method", ["trapezoid", "richardson", "series"])
+def test_the_a_priori_bound_is_never_below_the_predicted_error(method: str) -> None:
+    decided = 0
+    for n in (11, 101, 1001, 10001):
+        h = 1.0 / (n - 1)
+        for z in np.geomspace(1e-4, 1.99, 60):
+            bound = kernels.error_bound(z / h, n, method)
+            for b in (z / h, -z / h, 0.5 * z / h, -0.5 * z / h):
+                # (the prediction's log r(z) - z cancels for small z: rounding below 1e-11)
+                predicted = kernels.predicted_relative_error(b, n, method)
+                assert predicted <= bound * (1 + 1e-9) + 1e-11
+            decided += bound <= kernels.RESOLUTION_LIMIT
+    assert decided > 60  # the bound decides on its own for most resolved grids
 
 
 @pytest.mark.parametrize("method", sorted(ORDERS))
