@@ -96,6 +96,13 @@ def per_call_rows(x: np.ndarray, maps: dict[str, object], quick: bool) -> list[d
     return rows
 
 
+# the rows of a learned operator's whole call (its default call is self-checked)
+CALL_TASKS = {
+    "whole call, self-checked": "per call: kernel",
+    "whole call, unchecked": "per call: kernel, unchecked",
+}
+
+
 def operator_rows(
     name: str, operator, beta_hat: np.ndarray, kernel: np.ndarray, repeats: int, solver: float
 ) -> list[dict]:
@@ -130,10 +137,9 @@ def operator_rows(
     for part, value in seconds.items():
         if part == "solver":
             continue
-        task = "per call: kernel" if part.startswith("whole") else "per call, part"
         rows.append(
             row(
-                f"{task}: {part}",
+                CALL_TASKS.get(part, f"per call, part: {part}"),
                 operator.x.size,
                 name,
                 "-",
