@@ -355,7 +355,7 @@ def series_quotient(numerator: FloatArray, denominator: FloatArray) -> FloatArra
     """First ``n`` coefficients of ``N(z) / D(z)`` by forward substitution, in compiled code.
 
     The coefficients solve the lower-triangular Toeplitz system ``sum_j d_(i-j) q_j = n_i``,
-    a linear recurrence: :func:`scipy.signal.lfilter` runs it within blocks of 128
+    a linear recurrence: ``scipy.signal.lfilter`` runs it within blocks of 128
     coefficients, and the history of the earlier blocks enters each block's right-hand side
     as one ``np.convolve`` (``O(n^2)`` multiply-adds in all). Each coefficient is computed
     from its own terms, so a fast-growing quotient keeps its small coefficients accurate

@@ -89,7 +89,7 @@ def spline_prolongation(n: int, stride: int) -> FloatArray:
 
     The not-a-knot spline is linear in its data, so it is the matrix ``P`` of shape
     ``(n, (n - 1) / stride + 1)`` whose columns are the splines through the unit vectors
-    (:class:`scipy.interpolate.CubicSpline`); ``values @ P.T`` prolongs a batch at the cost
+    (``scipy.interpolate.CubicSpline``); ``values @ P.T`` prolongs a batch at the cost
     of one product, without building a spline per call. Cached, read-only.
     """
     x = np.linspace(0.0, 1.0, n)
