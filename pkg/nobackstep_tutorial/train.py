@@ -7,7 +7,8 @@ seed, trains, evaluates on held-out data and writes ``NAME.pt`` and ``NAME.json`
 metadata records the time it took and the machine. A new learned map adds its entry to
 ``TRAINERS``.
 
-Every name is checked, and the output folder settled, before anything is trained. The folder is
+Every name is checked, and the output folder settled (a writable folder, created when
+missing), before anything is trained. The folder is
 ``--data-dir`` when given, else the repository's ``data/`` when the package runs from a source
 checkout; an installed package has no folder of its own to write to and must be told one (load
 from it afterwards with ``NOBACKSTEP_DATA=FOLDER``).
@@ -20,6 +21,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from .files import check_output_folder
 from .learning import beta_to_k, f_to_k, f_to_k_ball, feedback_trainers, lambda_to_k
 from .resources import default_output_dir
 
@@ -43,10 +45,12 @@ def run(name: str, data_dir: Path | None = None) -> Path:
     Raises
     ------
     ValueError
-        For an unknown name, or when no ``data_dir`` is given outside a source checkout.
+        For an unknown name, when no ``data_dir`` is given outside a source checkout, or
+        when the folder is a file or cannot be written (all before anything is trained).
     """
     check_names([name])
     folder = Path(data_dir) if data_dir is not None else default_output_dir()
+    check_output_folder(folder, "--data-dir")
     return TRAINERS[name](folder)
 
 
@@ -77,6 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         check_names(args.names)
         folder = args.data_dir if args.data_dir is not None else default_output_dir()
+        check_output_folder(folder, "--data-dir")
     except ValueError as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     for name in args.names:

@@ -17,9 +17,11 @@ them by explicit import; the classes themselves only carry a name
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -29,6 +31,7 @@ import torch
 from numpy.typing import ArrayLike
 
 from .. import resources
+from ..files import check_output_folder, folder_lock, read_bounded, write_atomically
 from ..grids import FloatArray, check_grid
 from ..kernel_check import (
     DEFAULT_TOLERANCE,
@@ -85,7 +88,11 @@ DEFINITION_FIELDS: tuple[str, ...] = (
 )
 # Fields that LearnedOperator consults when present: covered by definition_sha256 only where
 # a record has them (so that records written before them keep their checksums).
-OPTIONAL_DEFINITION_FIELDS: tuple[str, ...] = ("check_tolerance",)
+OPTIONAL_DEFINITION_FIELDS: tuple[str, ...] = ("check_tolerance", "g_bound")
+# Largest files load_pretrained reads (checked before reading): the shipped ones are at most
+# 40 kB and 8 MB.
+MAX_RECORD_BYTES = 4 * 2**20
+MAX_WEIGHTS_BYTES = 512 * 2**20
 # The fields of NAME.json that become the LearnedOperator's attributes or build its network;
 # the rest of the record is its metadata.
 OPERATOR_FIELDS: tuple[str, ...] = (
@@ -154,8 +161,8 @@ def count_parameters(network: torch.nn.Module) -> int:
     return sum(p.numel() for p in network.parameters() if p.requires_grad)
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
 def definition_checksum(record: dict[str, Any]) -> str:
@@ -492,12 +499,15 @@ def save_pretrained(
     _check_bound(bound, "bound")
     _check_bound(metadata.get("state_bound"), "state_bound", optional=True)
     _check_bound(metadata.get("check_tolerance"), "check_tolerance", optional=True)
+    _check_bound(metadata.get("g_bound"), "g_bound", optional=True)
     grid, _ = check_grid(x)
     resources.check_resource_name(name, "an operator name")
     folder = Path(data_dir) if data_dir is not None else resources.default_output_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    weights = folder / f"{name}.pt"
-    torch.save(network.state_dict(), weights)
+    folder = check_output_folder(folder)
+    # Everything is serialized (and can fail: a NaN metric) before any file is touched.
+    buffer = io.BytesIO()
+    torch.save(network.state_dict(), buffer)
+    weights_bytes = buffer.getvalue()
     record = {
         **metadata,
         "name": name,
@@ -506,11 +516,20 @@ def save_pretrained(
         "architecture_kwargs": network.init_kwargs,
         "grid_points": int(grid.size),
         "bound": float(bound),
-        "weights_sha256": _sha256(weights),
+        "weights_sha256": _sha256(weights_bytes),
     }
     record["definition_sha256"] = definition_checksum(record)
+    try:
+        text = json.dumps(record, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"metadata must be JSON-serializable with finite numbers only: {error}"
+        ) from error
     path = folder / f"{name}.json"
-    path.write_text(json.dumps(record, indent=2, sort_keys=True, allow_nan=False) + "\n")
+    # One unit: both temporaries written, then the weights and, last, the record that binds
+    # them by its checksum; concurrent saves of one name are serialized by a lock file.
+    with folder_lock(path):
+        write_atomically([(folder / f"{name}.pt", weights_bytes), (path, text.encode())])
     return path
 
 
@@ -546,27 +565,23 @@ def load_pretrained(name: str, data_dir: Path | str | None = None) -> LearnedOpe
             f"no learned operator {name!r} in {folder} (expected {name}.json and {name}.pt; "
             f"shipped names: {known}; regenerate with python -m nobackstep_tutorial.train {name})"
         )
-    record = _read_record(meta_path, name)
-    if _sha256(weights) != record["weights_sha256"]:
+    with folder_lock(meta_path, shared=True):  # not between the two renames of a save
+        record_bytes = read_bounded(meta_path, MAX_RECORD_BYTES, "the metadata file")
+        weights_bytes = read_bounded(weights, MAX_WEIGHTS_BYTES, "the weights file")
+    record = _read_record(meta_path, name, record_bytes)
+    if _sha256(weights_bytes) != record["weights_sha256"]:
         raise ValueError(
             f"{weights} does not match the checksum recorded in {meta_path}: the file is "
             "corrupted or belongs to another training run"
         )
-    architecture = record["architecture"]
     try:
-        network = ARCHITECTURES[architecture](**record["architecture_kwargs"])
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{meta_path}: cannot build architecture {architecture!r} from its recorded "
-            f"arguments: {error}"
-        ) from error
-    state = torch.load(weights, map_location="cpu", weights_only=True)
-    try:
-        network.load_state_dict(state, strict=True)
-    except RuntimeError as error:
-        raise ValueError(
-            f"weights in {weights} do not fit architecture {architecture}: {error}"
-        ) from error
+        state = torch.load(io.BytesIO(weights_bytes), map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise ValueError(f"{weights} is not a readable weights file: {error}") from error
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ValueError(f"{weights} does not hold a state dict of tensors")
+    _check_record_fits_weights(record, state, meta_path)
+    network = _build_network(record, meta_path, state, weights)
     metadata = {k: v for k, v in record.items() if k not in OPERATOR_FIELDS}
     operator_class = LearnedOperator
     if record["kind"] == "kernel2d":  # checks its answers; imported here (it imports this module)
@@ -583,10 +598,107 @@ def load_pretrained(name: str, data_dir: Path | str | None = None) -> LearnedOpe
     )
 
 
-def _read_record(path: Path, name: str) -> dict[str, Any]:
+def _integers(value: Any) -> Iterator[int]:
+    """Every integer (not bool) inside nested lists and dicts."""
+    if isinstance(value, bool):
+        return
+    if isinstance(value, int):
+        yield value
+    elif isinstance(value, list | tuple):
+        for item in value:
+            yield from _integers(item)
+    elif isinstance(value, dict):
+        for item in value.values():
+            yield from _integers(item)
+
+
+def _lists(value: Any) -> Iterator[list[Any]]:
+    """Every list inside nested lists and dicts."""
+    if isinstance(value, list):
+        yield value
+        for item in value:
+            yield from _lists(item)
+    elif isinstance(value, dict):
+        for item in value.values():
+            yield from _lists(item)
+
+
+def _check_record_fits_weights(
+    record: dict[str, Any], state: dict[str, torch.Tensor], path: Path
+) -> None:
+    """Refuse architecture sizes that the stored weights cannot back, before building.
+
+    Every size of a saved network shows in the shape of one of its stored tensors, so no
+    integer of ``architecture_kwargs`` (nor ``grid_points``) may exceed the largest tensor
+    dimension, and no list of them may be longer than the number of tensors: a crafted record
+    cannot make the loader allocate more than the weights file holds.
+    """
+    largest = max((max(t.shape, default=1) for t in state.values()), default=1)
+    too_large = [v for v in _integers(record["architecture_kwargs"]) if abs(v) > largest]
+    if record["grid_points"] > largest:
+        too_large.append(record["grid_points"])
+    if too_large:
+        raise ValueError(
+            f"{path}: the recorded sizes {too_large[:3]} do not fit the stored weights (their "
+            f"largest dimension is {largest}); the record does not belong to these weights"
+        )
+    if any(len(items) > len(state) for items in _lists(record["architecture_kwargs"])):
+        raise ValueError(
+            f"{path}: architecture_kwargs does not fit the stored weights (a list longer than "
+            f"the {len(state)} stored tensors); the record does not belong to these weights"
+        )
+
+
+def _build_network(
+    record: dict[str, Any], path: Path, state: dict[str, torch.Tensor], weights: Path
+) -> torch.nn.Module:
+    """The recorded architecture with the stored weights, its shapes checked first.
+
+    The network is built on torch's ``meta`` device (no memory) and its tensors' shapes are
+    compared with the stored ones; only then is it built for real.
+    """
+    architecture = record["architecture"]
+    cls = ARCHITECTURES[architecture]
+    try:
+        with torch.device("meta"):
+            skeleton = cls(**record["architecture_kwargs"])
+        network = None
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{path}: cannot build architecture {architecture!r} from its recorded "
+            f"arguments: {error}"
+        ) from error
+    except Exception:
+        skeleton = None
+    if skeleton is not None:
+        expected = {k: tuple(v.shape) for k, v in skeleton.state_dict().items()}
+        stored = {k: tuple(v.shape) for k, v in state.items()}
+        if expected != stored:
+            wrong = sorted(set(expected.items()) ^ set(stored.items()))[:3]
+            raise ValueError(
+                f"weights in {weights} do not fit architecture {architecture} as recorded in "
+                f"{path} (first differences: {wrong})"
+            )
+    try:
+        network = cls(**record["architecture_kwargs"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{path}: cannot build architecture {architecture!r} from its recorded "
+            f"arguments: {error}"
+        ) from error
+    try:
+        network.load_state_dict(state, strict=True)
+    except RuntimeError as error:
+        raise ValueError(
+            f"weights in {weights} do not fit architecture {architecture}: {error}"
+        ) from error
+    return network
+
+
+def _read_record(path: Path, name: str, data: bytes) -> dict[str, Any]:
     """The metadata record of ``NAME.json``, checked field by field and against its checksum."""
     try:
-        record = json.loads(path.read_text())
+        record = json.loads(data.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ValueError(f"{path} is not valid JSON: {error}") from error
     if not isinstance(record, dict):
@@ -597,6 +709,9 @@ def _read_record(path: Path, name: str) -> dict[str, Any]:
             f"{path} lacks {', '.join(missing)}; regenerate it with "
             f"python -m nobackstep_tutorial.train {name}"
         )
+    for key in ("name", "kind", "architecture", "weights_sha256", "definition_sha256"):
+        if not isinstance(record[key], str):
+            raise ValueError(f"{path}: {key} must be a string, got {record[key]!r}")
     if record["kind"] not in KINDS:
         raise ValueError(f"{path}: kind must be one of {', '.join(KINDS)}, got {record['kind']!r}")
     if record["architecture"] not in ARCHITECTURES:
@@ -609,6 +724,7 @@ def _read_record(path: Path, name: str) -> dict[str, Any]:
     _check_bound(record["bound"], f"{path}: bound")
     _check_bound(record.get("state_bound"), f"{path}: state_bound", optional=True)
     _check_bound(record.get("check_tolerance"), f"{path}: check_tolerance", optional=True)
+    _check_bound(record.get("g_bound"), f"{path}: g_bound", optional=True)
     if definition_checksum(record) != record["definition_sha256"]:
         raise ValueError(
             f"{path} was edited: its fields {', '.join(DEFINITION_FIELDS)} no longer match the "
