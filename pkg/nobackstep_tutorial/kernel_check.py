@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .grids import FloatArray, check_grid, convolve, trapezoid_weights
+from .validation import as_real_array
 
 #: The default tolerance of the estimated relative L2 error.
 DEFAULT_TOLERANCE = 2e-2
@@ -121,8 +122,8 @@ def check_kernels(
     grid, h = check_grid(x)
     if isinstance(tolerance, bool) or not (np.isfinite(tolerance) and tolerance > 0):
         raise ValueError(f"tolerance must be positive and finite, got {tolerance!r}")
-    b = np.atleast_2d(np.asarray(beta, dtype=np.float64))
-    k_hat = np.atleast_2d(np.asarray(kernel_hat, dtype=np.float64))
+    b = np.atleast_2d(as_real_array(beta, "beta"))
+    k_hat = np.atleast_2d(as_real_array(kernel_hat, "kernel_hat"))
     if b.shape != k_hat.shape or b.shape[-1] != grid.size or b.ndim != 2:
         raise ValueError(
             f"beta and kernel_hat must have the same shape (batch, {grid.size}), got "

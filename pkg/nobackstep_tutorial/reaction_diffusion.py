@@ -39,6 +39,7 @@ from scipy.special import iv, jv
 
 from .grids import FloatArray, check_grid, check_values
 from .pide import check_triangle, richardson_pide_kernel
+from .validation import as_real_array
 
 RdMethod = Literal["box", "richardson"]
 RD_METHODS: tuple[str, ...] = ("box", "richardson")
@@ -292,7 +293,7 @@ def rd_kernel_constant(lam: ArrayLike, x: ArrayLike) -> FloatArray:
         For a bad grid or non-finite constants.
     """
     grid, _ = check_grid(x)
-    constants = np.asarray(lam, dtype=np.float64)
+    constants = as_real_array(lam, "lam")
     if constants.ndim > 1 or not np.all(np.isfinite(constants)):
         raise ValueError("lam must be a finite scalar or a one-dimensional array of constants")
     c = constants.reshape(-1, 1, 1)

@@ -69,15 +69,26 @@ def as_real_array(value: ArrayLike, name: str) -> FloatArray:
         For complex values (their imaginary part would be discarded silently) and for objects
         that are not real numbers (``None``, strings, dicts, ragged lists).
     """
-    if np.iscomplexobj(value):
-        raise ValueError(f"{name} must be real, got complex values")
+    if value is None or isinstance(value, str | bytes | dict | set):
+        raise ValueError(f"{name} must be an array of real numbers, got {_describe(value)}")
     try:
-        array = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as error:  # ragged nesting, objects NumPy cannot hold
+        message = f"{name} must be an array of real numbers, got {_describe(value)}"
+        raise ValueError(message) from error
+    if raw.dtype.kind == "c" or (
+        raw.dtype.kind == "O" and any(isinstance(v, complex) for v in raw.flat)
+    ):
+        raise ValueError(f"{name} must be real, got complex values")
+    if raw.dtype.kind not in "biuf" and raw.dtype.kind != "O":
+        raise ValueError(
+            f"{name} must be an array of real numbers, got an array of dtype {raw.dtype}"
+        )
+    try:
+        array = raw.astype(np.float64, copy=False)
     except (TypeError, ValueError) as error:
         message = f"{name} must be an array of real numbers, got {_describe(value)}"
         raise ValueError(message) from error
-    if value is None:
-        raise ValueError(f"{name} must be an array of real numbers, got None")
     return array
 
 

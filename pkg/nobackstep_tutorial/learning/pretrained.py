@@ -40,6 +40,7 @@ from ..kernel_check import (
     check_kernels,
 )
 from ..kernels import solve_kernel
+from ..validation import as_real_array
 from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
 from .correction_networks import CoarseCorrectionONet
 from .feedback_check import review_composed_law
@@ -263,7 +264,7 @@ class LearnedOperator:
         return bounds
 
     def _prepare(self, values: ArrayLike, name: str, ndim: int, bound: float | None) -> np.ndarray:
-        array = np.asarray(values, dtype=np.float64)
+        array = as_real_array(values, name)
         n = self.x.size
         expected = (n,) * ndim
         if array.shape[-ndim:] != expected or array.ndim not in (ndim, ndim + 1):
