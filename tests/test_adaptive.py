@@ -13,6 +13,7 @@ from nobackstep_tutorial import (
     simulate,
     simulate_adaptive,
     solve_kernel,
+    validation,
 )
 from nobackstep_tutorial.adaptive import MAX_STEPS
 from nobackstep_tutorial.adaptive_laws import project_to_ball
@@ -159,8 +160,8 @@ def test_a_callable_kernel_map_matches_the_solver_and_its_warnings_are_counted()
 
     def noisy_solver(beta_hat: np.ndarray) -> np.ndarray:
         calls.append(1)
-        if len(calls) % 2 == 0:
-            warnings.warn("not trustworthy here", UserWarning, stacklevel=2)
+        if len(calls) % 2 == 0:  # the package's warnings (validation.warn) are counted
+            validation.warn("not trustworthy here", UserWarning, stacklevel=2)
         return solve_kernel(beta_hat, x)
 
     reference = simulate_adaptive(beta, x, u0, 2.0, **SETTINGS["passive"])
@@ -169,6 +170,20 @@ def test_a_callable_kernel_map_matches_the_solver_and_its_warnings_are_counted()
     assert len([w for w in record if "not trustworthy" in str(w.message)]) == 1  # once
     np.testing.assert_array_equal(run.u, reference.u)
     assert run.kernel_warnings == (("UserWarning", "not trustworthy here", len(calls) // 2),)
+
+
+def test_other_warnings_of_a_kernel_map_pass_through_untouched() -> None:
+    x, beta = grid_and_plant()
+    filters = list(warnings.filters)
+
+    def plain(beta_hat: np.ndarray) -> np.ndarray:
+        warnings.warn("plain warning", RuntimeWarning, stacklevel=2)
+        return solve_kernel(beta_hat, x)
+
+    with pytest.warns(RuntimeWarning, match="plain warning"):
+        run = simulate_adaptive(beta, x, np.ones_like(x), 0.1, kernel_map=plain)
+    assert run.kernel_warnings == ()
+    assert warnings.filters == filters  # the library left the global filters alone
 
 
 def test_the_check_is_on_for_callables_and_off_for_the_solver_by_default() -> None:

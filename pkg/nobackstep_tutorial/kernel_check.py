@@ -28,7 +28,6 @@ plain NumPy: it checks any kernel, learned or not.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .grids import FloatArray, check_grid, convolve, trapezoid_weights
-from .validation import as_real_array
+from .validation import as_real_array, warn
 
 #: The default tolerance of the estimated relative L2 error.
 DEFAULT_TOLERANCE = 2e-2
@@ -209,5 +208,5 @@ def apply_policy(
             f"; do not use these {noun} without checking them: policy='fallback' returns "
             f"{replacement} instead"
         )
-    warnings.warn(message, UntrustedKernelWarning, stacklevel=stacklevel + 1)
+    warn(message, UntrustedKernelWarning, stacklevel=stacklevel + 1)
     return output

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -22,6 +21,7 @@ from numpy.typing import ArrayLike
 from .grids import FloatArray, integrate
 from .kernels import solve_kernel
 from .stability import kernel_residual
+from .validation import as_real_array, recording_warnings, warn
 
 KernelMap = Callable[[FloatArray], ArrayLike]
 
@@ -33,8 +33,12 @@ class CheckedKernelMap:
     ----------
     kernel_map : "solver" or callable
         ``"solver"``: :func:`~nobackstep_tutorial.kernels.solve_kernel` (trapezoid). A
-        callable is called on a copy of the estimate; the warnings it emits are recorded and
-        counted instead of being shown at every call (:meth:`report_warnings` shows each once).
+        callable is called on a copy of the estimate; the package's warnings it emits (a
+        learned operator's :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`
+        and out-of-distribution warnings) are recorded and counted instead of being shown at
+        every call (:meth:`report_warnings` shows each once). Recording uses
+        :func:`~nobackstep_tutorial.validation.recording_warnings`, private to the thread, and
+        leaves the process's warning filters alone; other warnings pass through as usual.
     x : ndarray, shape (n,)
         The grid (already checked).
     check : bool
@@ -83,16 +87,14 @@ class CheckedKernelMap:
         """
         start = time.perf_counter()
         if self.capture:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
+            with recording_warnings() as caught:
                 result = self.map(beta_hat.copy())
-            for item in caught:
-                key = (item.category, str(item.message))
+            for key in caught:
                 self.warned[key] = self.warned.get(key, 0) + 1
         else:
             result = self.map(beta_hat)
         self.seconds += time.perf_counter() - start
-        kernel = np.asarray(result, dtype=np.float64)
+        kernel = as_real_array(result, f"kernel_map's answer at t = {t:.6g}")
         if kernel.shape != self.x.shape:
             raise ValueError(
                 f"kernel_map returned shape {kernel.shape} at t = {t:.6g}; "
@@ -104,7 +106,8 @@ class CheckedKernelMap:
         if self.check:
             start = time.perf_counter()
             delta = kernel_residual(beta_hat, kernel, self.x)
-            self.residual.append(float(np.sqrt(integrate(delta**2, self.h))))
+            with np.errstate(over="ignore"):  # a huge residual is recorded as inf
+                self.residual.append(float(np.sqrt(integrate(delta**2, self.h))))
             self.residual_sup.append(float(np.max(np.abs(delta))))
             self.check_seconds += time.perf_counter() - start
         else:
@@ -115,7 +118,5 @@ class CheckedKernelMap:
     def report_warnings(self) -> tuple[tuple[str, str, int], ...]:
         """Re-emit each distinct warning once; return (category, message, count) triples."""
         for (category, message), count in self.warned.items():
-            warnings.warn(
-                f"{message} [kernel_map warned {count} times in this run]", category, stacklevel=3
-            )
+            warn(f"{message} [kernel_map warned {count} times in this run]", category, stacklevel=3)
         return tuple((c.__name__, m, n) for (c, m), n in self.warned.items())

@@ -14,7 +14,6 @@ and :func:`check_loop_resolution` warns when it fills the small-gain budget; the
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,6 +21,7 @@ from scipy.interpolate import CubicSpline
 
 from .grids import FloatArray, check_broadcast, check_grid, check_values, convolve, integrate
 from .validation import UnderResolvedWarning
+from .validation import warn as emit
 
 
 def residual_discretization_error(beta: ArrayLike, kernel: ArrayLike, x: ArrayLike) -> FloatArray:
@@ -71,20 +71,23 @@ LOOP_RESOLUTION_LIMIT = 0.5
 the grid cannot tell the closed loop's stability."""
 
 
-def check_loop_resolution(beta: FloatArray, kernel: FloatArray, x: FloatArray, what: str) -> float:
+def check_loop_resolution(
+    beta: FloatArray, kernel: FloatArray, x: FloatArray, what: str, *, warn: bool = True
+) -> float:
     """Warn when the grid cannot resolve the closed loop of ``beta`` under ``kernel``.
 
     Returns the L1 norm of :func:`residual_discretization_error` and emits
     :class:`~nobackstep_tutorial.validation.UnderResolvedWarning` when it reaches
-    :data:`LOOP_RESOLUTION_LIMIT`. ``what`` names the answer that cannot be trusted.
+    :data:`LOOP_RESOLUTION_LIMIT` (unless ``warn=False``: the caller reports it).
+    ``what`` names the answer that cannot be trusted.
     """
     grid, h = check_grid(x, min_points=4)
     with np.errstate(over="ignore", invalid="ignore"):
         error = float(integrate(np.abs(residual_discretization_error(beta, kernel, grid)), h))
     if not math.isfinite(error):  # beyond float64: certainly not resolved
         error = math.inf
-    if error >= LOOP_RESOLUTION_LIMIT:
-        warnings.warn(
+    if warn and error >= LOOP_RESOLUTION_LIMIT:
+        emit(
             f"the grid does not resolve this closed loop: the kernel-equation residual on "
             f"n = {grid.size} points has a discretization error of about {error:.3g} in L1 "
             f"(kernel values up to {float(np.max(np.abs(kernel))):.3g}), against a small-gain "

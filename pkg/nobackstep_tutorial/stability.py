@@ -29,7 +29,6 @@ that is left. Where it alone fills the small-gain budget, nothing is certified.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -42,7 +41,7 @@ from .kernels import solve_kernel
 from .loop_resolution import check_loop_resolution, residual_discretization_error
 from .simulate import Trajectory, kernel_controller
 from .spectrum import small_gain_abscissa
-from .validation import UnderResolvedWarning, real_number, whole_number
+from .validation import UnderResolvedWarning, real_number, warn, whole_number
 
 KernelMap = Callable[[FloatArray], FloatArray]
 
@@ -417,11 +416,9 @@ def certified_feedback(
     if rate is not None:
         return CertifiedFeedback(kernel=k_hat, source="learned", certified_rate=rate, x=grid)
     exact = solve_kernel(b, grid, method)  # type: ignore[arg-type]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UnderResolvedWarning)
-        unresolved = check_loop_resolution(b, exact, grid, "") >= 1.0
+    unresolved = check_loop_resolution(b, exact, grid, "", warn=False) >= 1.0
     if unresolved:
-        warnings.warn(
+        warn(
             "the learned kernel was not certified, and the solver's kernel that replaces it "
             "cannot be certified on this grid either: the grid does not resolve this closed "
             "loop (see nobackstep_tutorial.loop_resolution); refine it",

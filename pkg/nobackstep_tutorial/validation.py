@@ -13,10 +13,13 @@ simulation, of series terms, of random functions, of scanned frequencies).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import numbers
 import os
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +42,41 @@ MAX_ARRAY_BYTES: int = _byte_limit()
 MAX_ITERATIONS = 100_000
 """The most terms, steps or modes a caller may ask a loop for (each one costs at least one
 array operation: 100,000 of them take seconds to minutes here)."""
+
+
+# The warning recorder of the current thread (or task): a list while one is active.
+_RECORDER: contextvars.ContextVar[list[tuple[type[Warning], str]] | None] = contextvars.ContextVar(
+    "nobackstep_warning_recorder", default=None
+)
+
+
+def warn(message: str, category: type[Warning], stacklevel: int = 1) -> None:
+    """Emit a warning of the package, or record it where :func:`recording_warnings` is active.
+
+    Recording never touches the global filters of :mod:`warnings` (which
+    ``warnings.catch_warnings`` replaces for the whole process, so that two threads using it
+    at once leave them broken): the recorder is a context variable, private to the thread.
+    ``stacklevel`` counts from the caller of this function, as for :func:`warnings.warn`.
+    """
+    recorder = _RECORDER.get()
+    if recorder is not None:
+        recorder.append((category, str(message)))
+        return
+    warnings.warn(message, category, stacklevel=stacklevel + 1)
+
+
+@contextlib.contextmanager
+def recording_warnings() -> Iterator[list[tuple[type[Warning], str]]]:
+    """Collect the package's warnings (:func:`warn`) of this thread as ``(category, message)``.
+
+    Thread-safe: other threads, and warnings issued by other code, are not affected.
+    """
+    record: list[tuple[type[Warning], str]] = []
+    token = _RECORDER.set(record)
+    try:
+        yield record
+    finally:
+        _RECORDER.reset(token)
 
 
 class UnderResolvedWarning(UserWarning):

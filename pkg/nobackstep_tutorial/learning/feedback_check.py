@@ -18,6 +18,7 @@ states for one plant costs one kernel evaluation more).
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -100,7 +101,11 @@ def review_composed_law(
 CACHE_SIZE = 256
 
 
+_CACHE_LOCK = threading.Lock()
+
+
 def _cache(network: KernelQuadratureFeedback) -> OrderedDict:
+    """The network's verdict cache (call with ``_CACHE_LOCK`` held)."""
     cache = network.__dict__.get("_kernel_checks")
     if cache is None:
         cache = network.__dict__["_kernel_checks"] = OrderedDict()
@@ -112,10 +117,14 @@ def _verdicts(
 ) -> list[tuple[bool, float, str]]:
     """``(trusted, eta, description)`` of each plant. Plants not seen before are checked in
     one batch and their verdicts cached (the newest ``CACHE_SIZE``), so that a loop that
-    calls the law with one plant at every step checks it once."""
-    cache = _cache(network)
+    calls the law with one plant at every step checks it once. The cache is shared by the
+    threads that call one law: it is read and written under a lock, and a verdict evicted by
+    another thread is never looked up again (each call keeps the verdicts it found)."""
     keys = [(plant.tobytes(), tolerance) for plant in plants]
-    new = [i for i, key in enumerate(keys) if key not in cache]
+    with _CACHE_LOCK:
+        cache = _cache(network)
+        found = {i: cache[key] for i, key in enumerate(keys) if key in cache}
+    new = [i for i in range(len(keys)) if i not in found]
     if new:
         with torch.no_grad():
             seen, kernel = network.kernel_on_kernel_grid(
@@ -128,12 +137,15 @@ def _verdicts(
             tolerance=tolerance,
         )
         for j, i in enumerate(new):
-            cache[keys[i]] = (
+            found[i] = (
                 bool(result.trusted[j]),
                 float(result.estimated_error[j]),
                 result.describe(j),
             )
-    verdicts = [cache[key] for key in keys]
-    while len(cache) > CACHE_SIZE:
-        cache.popitem(last=False)
-    return verdicts
+        with _CACHE_LOCK:
+            cache = _cache(network)
+            for i in new:
+                cache[keys[i]] = found[i]
+            while len(cache) > CACHE_SIZE:
+                cache.popitem(last=False)
+    return [found[i] for i in range(len(keys))]

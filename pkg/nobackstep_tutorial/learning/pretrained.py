@@ -20,7 +20,6 @@ import hashlib
 import io
 import json
 import math
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,7 +39,7 @@ from ..kernel_check import (
     check_kernels,
 )
 from ..kernels import solve_kernel
-from ..validation import as_real_array
+from ..validation import as_real_array, warn
 from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
 from .correction_networks import CoarseCorrectionONet
 from .feedback_check import review_composed_law
@@ -283,7 +282,7 @@ class LearnedOperator:
                 f"{self.bound:.4g}"
             )
         if bound is not None and largest > bound * (1 + 1e-9):
-            warnings.warn(
+            warn(
                 f"{self.name}: sup norm of {name} is {largest:.4g}, above the training "
                 f"bound {bound:.4g}; the approximation and stability guarantees hold "
                 "only inside it",
