@@ -252,5 +252,7 @@ def test_a_kernel_map_failing_later_is_caught_at_its_time() -> None:
 
 def test_a_diverging_loop_is_reported() -> None:
     x, beta = grid_and_plant(gamma=7.35)
-    with pytest.raises(ValueError, match="left the float64 range"), np.errstate(all="ignore"):
+    with pytest.raises(ValueError, match="u0 has values up to 1e"):  # refused up front
         simulate_adaptive(beta, x, np.full_like(x, 1e290), 40.0, kernel_every=None, store_every=100)
+    with pytest.raises(ValueError, match="left the float64 range"), np.errstate(all="ignore"):
+        simulate_adaptive(beta, x, np.full_like(x, 1e99), 400.0, kernel_every=None, store_every=100)

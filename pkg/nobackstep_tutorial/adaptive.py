@@ -17,6 +17,7 @@ interior state, advances the estimate, recomputes the kernel and returns the con
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -28,11 +29,16 @@ from .grids import FloatArray, check_grid, check_values, integrate, trapezoid_we
 from .kernel_maps import CheckedKernelMap, KernelMap
 from .kernels import solve_kernel
 from .simulate import check_time_step, simulate
+from .validation import real_number
 
 DESIGNS: tuple[str, ...] = ("passive", "lyapunov")
 DEFAULT_GAINS: dict[str, float] = {"passive": 10.0, "lyapunov": 0.5}
 MAX_STEPS = 5_000_000  # about an hour of simulation here: beyond it, ask for a coarser grid
 MAX_STORED_BYTES = 2**30  # the stored snapshots (four arrays of nt x n floats)
+# The Lyapunov law's norm integral e^{cx} w^2 must stay a float: e^c below 1e130 or so.
+MAX_WEIGHT = 300.0
+# The update laws square the state (its norm): a larger initial state overflows them.
+MAX_INITIAL_STATE = 1e100
 SEGMENT_STEPS = 500  # plant steps per call of simulate (bounds its own storage)
 
 
@@ -131,6 +137,8 @@ class AdaptiveTrajectory:
 
 
 def _check_positive(value: float, name: str, *, allow_zero: bool = False) -> float:
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        real_number(value, name)  # raises, naming the argument
     number = float(value)
     if not math.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
         need = "non-negative" if allow_zero else "positive"
@@ -177,6 +185,15 @@ class AdaptiveController:
         self.stored = stored
         self.state = law.u.copy()
 
+    @staticmethod
+    def _diverged(what: str, now: float, u_new: FloatArray) -> None:
+        raise ValueError(
+            f"{what} left the float64 range at t = {now:.4g} (the state reached max |u| = "
+            f"{float(np.max(np.abs(u_new))):.3g}): the adaptive loop diverged; it is unstable "
+            "or the grid and step do not resolve it (lower the gain or the weight, check the "
+            "kernel map, or refine the grid)"
+        )
+
     def __call__(self, t: float, u_new: FloatArray) -> float:
         """The control at the new time, given the new interior state ``u_new``.
 
@@ -187,10 +204,15 @@ class AdaptiveController:
         self.step += 1
         now = self.step * self.dt
         beta_hat = self.law.advance(u_new)
+        if not np.all(np.isfinite(beta_hat)):
+            self._diverged("the estimate beta_hat", now, u_new)
         if self.kernel_every is not None and self.step % self.kernel_every == 0:
             self.kernel = self.source(beta_hat, now)
             self.gain_weights = self.weights * self.kernel[::-1]
-        control = float(self.gain_weights @ u_new)
+        with np.errstate(over="ignore", invalid="ignore"):
+            control = float(self.gain_weights @ u_new)
+        if not math.isfinite(control):
+            self._diverged("the control", now, u_new)
         state = u_new.copy()
         state[-1] = control
         self.law.commit(state, self.kernel)
@@ -286,11 +308,22 @@ def simulate_adaptive(
     state0 = check_values(u0, grid, "u0")
     if plant.ndim != 1 or state0.ndim != 1:
         raise ValueError("simulate_adaptive takes one beta and one u0, both of shape (n,)")
+    if float(np.max(np.abs(state0))) > MAX_INITIAL_STATE:
+        raise ValueError(
+            f"u0 has values up to {float(np.max(np.abs(state0))):.3g}: the update laws square "
+            f"the state, which leaves float64 beyond {MAX_INITIAL_STATE:.0e}; scale u0 down "
+            "(the closed loop is linear in it, the estimate's dynamics are not)"
+        )
     if design not in DESIGNS:
         raise ValueError(f"unknown design {design!r}; choose one of {', '.join(DESIGNS)}")
     gain = _check_positive(DEFAULT_GAINS[design] if gain is None else gain, "gain", allow_zero=True)
     damping = _check_positive(damping, "damping", allow_zero=True)
     weight = _check_positive(weight, "weight")
+    if design == "lyapunov" and weight > MAX_WEIGHT:
+        raise ValueError(
+            f"weight = {weight:.4g} is too large: the Lyapunov law's norm integral of "
+            f"e^(weight x) w^2 leaves float64 (e^{weight:.4g}); at most {MAX_WEIGHT:g}"
+        )
     bound = _check_positive(bound, "bound")
     kernel_every = _check_every(kernel_every, "kernel_every", allow_none=True)
     store_every = _check_every(store_every, "store_every", allow_none=False)

@@ -34,11 +34,16 @@ from scipy.linalg import solve_banded
 from .grids import FloatArray, check_grid, check_values
 from .reaction_diffusion import MIN_POINTS, check_lambda, control_gain
 from .simulate import Trajectory, select_controller
+from .validation import real_number, whole_number
 
 Controller = Callable[[float, FloatArray], float]
 STARTUP_STEPS = 2
 DEFAULT_STEPS_PER_CELL = 4  # dt = h / 4 by default
 MAX_TRAJECTORY_BYTES = 2 * 1024**3
+MAX_RD_STEPS = 1_000_000  # about a minute here at any grid size: beyond, a larger dt
+# The largest state the simulator accepts: beyond it products of states leave float64, so
+# the loop is reported as diverging before NaN appears.
+STATE_LIMIT = 1e150
 
 
 def rd_time_step(dt: float | None, h: float, t_end: float, lam: FloatArray) -> tuple[float, int]:
@@ -54,19 +59,68 @@ def rd_time_step(dt: float | None, h: float, t_end: float, lam: FloatArray) -> t
     ValueError
         For a non-positive or non-finite ``t_end`` or ``dt``, or ``dt max(lam) >= 1``.
     """
-    if not (math.isfinite(t_end) and t_end > 0):
-        raise ValueError(f"t_end must be positive and finite, got {t_end}")
-    step = h / DEFAULT_STEPS_PER_CELL if dt is None else float(dt)
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"dt must be positive and finite, got {dt}")
+    t_end = real_number(t_end, "t_end", positive=True)
+    step = h / DEFAULT_STEPS_PER_CELL if dt is None else real_number(dt, "dt", positive=True)
     largest = float(max(np.max(lam), 0.0))
     if step * largest >= 1.0:
         raise ValueError(
             f"dt = {step:.4g} is too large for max(lam) = {largest:.4g}: the implicit step "
             f"needs dt max(lam) < 1 (Crank-Nicolson is singular on a mode growing at 2 / dt)"
         )
+    if t_end / step > MAX_RD_STEPS:
+        raise ValueError(
+            f"t_end = {t_end:.4g} with dt = {step:.3g} needs {t_end / step:.3g} time steps, "
+            f"more than the {MAX_RD_STEPS:,} allowed: use a larger dt or a shorter t_end"
+        )
     steps = max(1, math.ceil(t_end / step - 1e-9))
     return t_end / steps, steps
+
+
+def _describe(value: object) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
+def control_value(value: object, t: float) -> float:
+    """A controller's answer as one finite float, or a ``ValueError`` naming the controller.
+
+    Accepts a real number, or an array holding exactly one; refuses ``None``, strings,
+    complex numbers, arrays of another size and non-finite values.
+    """
+    if value is None or isinstance(value, str | bytes | bool | np.bool_):
+        raise ValueError(
+            f"the controller must return one real number, got {_describe(value)} at t = {t:.4g}"
+        )
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"the controller must return one real number, got {_describe(value)} at t = {t:.4g}"
+        ) from error
+    if array.dtype.kind not in "iuf" or array.size != 1:
+        raise ValueError(
+            f"the controller must return one real number, got {_describe(value)} at t = {t:.4g}"
+        )
+    number = float(array.reshape(()))
+    if not math.isfinite(number):
+        raise ValueError(f"the controller returned {number} at t = {t:.4g}")
+    return number
+
+
+def check_state(state: FloatArray, t: float, closed: bool) -> None:
+    """Raise when the state has left the float range (or is about to)."""
+    largest = float(np.max(np.abs(state), initial=0.0))
+    if largest <= STATE_LIMIT:  # NaN fails this comparison too
+        return
+    loop = (
+        "the closed loop is unstable, or the grid and step do not resolve it"
+        if closed
+        else "the open loop is unstable (lam exceeds what diffusion damps); add feedback or "
+        "shorten t_end"
+    )
+    raise ValueError(
+        f"the state left the float64 range at t = {t:.4g} (max |u| = {largest:.3g}): {loop}"
+    )
 
 
 class _ImplicitStage:
@@ -192,15 +246,23 @@ def simulate_rd(
     ------
     ValueError
         For a bad grid, mismatched or non-finite inputs, both feedback options at once, a
-        negative ``startup``, a step the scheme cannot take, or a trajectory above 2 GiB.
+        ``startup`` that is not a non-negative whole number, a ``t_end`` or ``dt`` that is
+        not a positive real number, a step the scheme cannot take, more than
+        ``MAX_RD_STEPS`` steps or a trajectory above 2 GiB (all before allocating), a
+        controller that does not return one finite real number, and a state that leaves the
+        float64 range (``STATE_LIMIT``): the loop is unstable or under-resolved.
     """
     grid, h = check_grid(x, min_points=MIN_POINTS)
     values = check_lambda(lam, grid)
     state = check_values(u0, grid, "u0").copy()
     if values.ndim != 1 or state.ndim != 1:
         raise ValueError("simulate_rd takes one lam and one initial state, both of shape (n,)")
-    if isinstance(startup, bool) or int(startup) != startup or startup < 0:
-        raise ValueError(f"startup must be a non-negative integer, got {startup!r}")
+    startup = whole_number(startup, "startup", minimum=0)
+    if np.max(np.abs(state)) > STATE_LIMIT:
+        raise ValueError(
+            f"u0 has values up to {np.max(np.abs(state)):.3g}, beyond the {STATE_LIMIT:.0e} "
+            "the simulator accepts (products of such states leave float64)"
+        )
     dt, steps = rd_time_step(dt, h, t_end, values)
     size = (steps + 1) * grid.size * 8
     if size > MAX_TRAJECTORY_BYTES:
@@ -214,6 +276,7 @@ def simulate_rd(
             raise ValueError("give either kernel or controller, not both")
         row = rd_feedback_row(kernel, grid)
     control = select_controller(None, controller, grid)
+    closed = row is not None or control is not None
 
     lam_interior = values[1:-1]
     half_stage = _ImplicitStage(lam_interior, h, 0.5 * dt, row)  # Crank-Nicolson, half steps
@@ -268,12 +331,10 @@ def simulate_rd(
             new_boundary = 0.0
         else:
             predicted = np.concatenate(([0.0], new, [boundary]))
-            new_boundary = float(control(times[step + 1], predicted))
-            if not np.isfinite(new_boundary):
-                raise ValueError(
-                    f"the controller returned {new_boundary} at t = {times[step + 1]:.4g}"
-                )
+            new_boundary = control_value(control(times[step + 1], predicted), times[step + 1])
             new = new + (startup_response if starting else cn_response) * (new_boundary - guess)
+        if not abs(new_boundary) <= STATE_LIMIT or not np.all(np.abs(new) <= STATE_LIMIT):
+            check_state(np.append(new, new_boundary), times[step + 1], closed)
         states[step + 1, 0] = 0.0
         states[step + 1, 1:-1] = new
         states[step + 1, -1] = new_boundary

@@ -308,18 +308,25 @@ def simulate(
 def control_value(control: Controller, t: float, state: FloatArray) -> float:
     """``control(t, state)`` as a float, or ``ValueError`` saying what the controller returned."""
     value = control(t, state)
-    if isinstance(value, float):  # the common case, at no cost
+    if isinstance(value, float) and math.isfinite(value):  # the common case, at no cost
         return value
-    try:
-        number = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        number = np.empty(0)
-    if number.size != 1 or np.iscomplexobj(value):
+    number = np.empty(0)
+    if value is not None and not isinstance(value, str | bytes | bool | np.bool_):
+        try:
+            raw = np.asarray(value)
+            if raw.dtype.kind in "iuf":
+                number = raw.astype(np.float64)
+        except (TypeError, ValueError):
+            pass
+    if number.size != 1:
         raise ValueError(
             f"controller(t, u) must return one real number, got {type(value).__name__} "
             f"{np.shape(value)} at t = {t:.4g}"
         )
-    return float(number.reshape(-1)[0])
+    result = float(number.reshape(-1)[0])
+    if not math.isfinite(result):
+        raise ValueError(f"controller(t, u) returned {result} at t = {t:.4g}")
+    return result
 
 
 def check_overflow(states: FloatArray, times: FloatArray) -> FloatArray:
