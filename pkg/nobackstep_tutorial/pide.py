@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg.lapack import dtrtri
 
 from .grids import FloatArray, check_grid, check_values
+from .resolution import coarse_points, relative_change, warn_if_unresolved
 from .validation import as_real_array
 
 PideMethod = Literal["trapezoid", "rectangle"]
@@ -175,6 +176,8 @@ def solve_pide_kernel(
     x: ArrayLike,
     g: ArrayLike | None = None,
     method: PideMethod = "trapezoid",
+    *,
+    estimate: bool = True,
 ) -> FloatArray:
     """The backstepping kernel of ``u_t = u_x + g(x) u(0,t) + integral_0^x f(x,y) u(y,t) dy``.
 
@@ -190,6 +193,13 @@ def solve_pide_kernel(
     method : {"trapezoid", "rectangle"}
         ``"trapezoid"``: second order (default); ``"rectangle"``: the first-order explicit
         scheme of the paper's published code, see the module documentation.
+    estimate : bool
+        Estimate the discretization error (default) from the same solve on every second
+        point (about an eighth of the cost; grids of an odd number of points, at least 9) and
+        warn with :class:`~nobackstep_tutorial.validation.UnderResolvedWarning` when it
+        exceeds 1 % of the kernel's size
+        (:func:`~nobackstep_tutorial.resolution.warn_if_unresolved`); ``False`` for
+        intermediate solves whose accuracy the caller judges (Romberg levels).
 
     Returns
     -------
@@ -232,7 +242,31 @@ def solve_pide_kernel(
             f"(max|f| = {float(np.max(np.abs(values))):.3g}, "
             f"max|g| = {float(np.max(np.abs(coefficient), initial=0.0)):.3g})"
         )
+    if estimate and coarse_points(grid.size, MIN_POINTS):
+        _estimate_error(kernel, values, coefficient, h, method)
     return kernel
+
+
+def _estimate_error(
+    kernel: FloatArray, values: FloatArray, coefficient: FloatArray, h: float, method: str
+) -> None:
+    """Warn when the solve on every second point says the grid does not resolve ``kernel``."""
+    f2, g2 = values[..., ::2, ::2], coefficient[..., ::2]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        if method == "trapezoid":
+            if np.any(np.abs(1.0 - h * g2[..., 0]) < 1e-12):
+                return  # the coarse equations are singular: no estimate
+            coarse = _solve_trapezoid(f2, g2, 2 * h)
+        else:
+            coarse = _solve_rectangle(f2, g2, 2 * h)
+    order = 2 if method == "trapezoid" else 1
+    warn_if_unresolved(
+        relative_change(kernel, coarse, order),
+        kernel.shape[-1],
+        method,
+        order,
+        "PIDE kernel",
+    )
 
 
 def richardson_pide_kernel(coarse: ArrayLike, fine: ArrayLike, *finer: ArrayLike) -> FloatArray:

@@ -494,7 +494,7 @@ def pide_kernel_labels(
                 same_g = np.allclose(sample.g[:, ::step], first.g, rtol=1e-12, atol=1e-12)
                 if not (same_f and same_g):
                     raise ValueError("plants returned different plants on the refined grid")
-            solutions.append(solve_pide_kernel(sample.f, points, g=sample.g))
+            solutions.append(solve_pide_kernel(sample.f, points, g=sample.g, estimate=False))
         labels[rows] = richardson_pide_kernel(*solutions) if levels > 1 else solutions[0]
     return labels
 

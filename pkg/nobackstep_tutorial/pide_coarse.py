@@ -184,7 +184,9 @@ def coarse_pide_solution(
     solutions = []
     for step in (stride, stride // 2)[:levels]:
         sub_g = None if coefficient is None else coefficient[..., ::step]
-        solutions.append(solve_pide_kernel(values[..., ::step, ::step], grid[::step], g=sub_g))
+        solutions.append(
+            solve_pide_kernel(values[..., ::step, ::step], grid[::step], g=sub_g, estimate=False)
+        )
     coarse = richardson_pide_kernel(*solutions) if levels == 2 else solutions[0]
     rows, cols = np.tril_indices(coarse.shape[-1])
     if not return_difference:

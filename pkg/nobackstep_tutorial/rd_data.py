@@ -194,7 +194,9 @@ def _labels(
     fine = np.linspace(0.0, 1.0, 2 * refine * (x.size - 1) + 1)
     lam_c = rd_lambda_samples(coarse, count, seed, family=family, bound=bound)[0][rows]
     lam_f = rd_lambda_samples(fine, count, seed, family=family, bound=bound)[0][rows]
-    kernel = richardson_pide_kernel(solve_rd_kernel(lam_c, coarse), solve_rd_kernel(lam_f, fine))
+    kernel = richardson_pide_kernel(
+        solve_rd_kernel(lam_c, coarse, estimate=False), solve_rd_kernel(lam_f, fine, estimate=False)
+    )
     return kernel[..., ::refine, ::refine]
 
 

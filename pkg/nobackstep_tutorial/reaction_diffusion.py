@@ -39,6 +39,7 @@ from scipy.special import iv, jv
 
 from .grids import FloatArray, check_grid, check_values
 from .pide import check_triangle, richardson_pide_kernel
+from .resolution import coarse_points, relative_change, warn_if_unresolved
 from .validation import as_real_array
 
 RdMethod = Literal["box", "richardson"]
@@ -111,7 +112,9 @@ def _solve_richardson(lam: FloatArray, x: FloatArray, h: float) -> FloatArray:
     return richardson_pide_kernel(_solve_box(lam, x, h), fine)
 
 
-def solve_rd_kernel(lam: ArrayLike, x: ArrayLike, method: RdMethod = "box") -> FloatArray:
+def solve_rd_kernel(
+    lam: ArrayLike, x: ArrayLike, method: RdMethod = "box", *, estimate: bool = True
+) -> FloatArray:
     """The backstepping kernel of ``u_t = u_xx + lam(x) u``, ``u(0) = 0``, ``u(1) = U``.
 
     Parameters
@@ -124,6 +127,14 @@ def solve_rd_kernel(lam: ArrayLike, x: ArrayLike, method: RdMethod = "box") -> F
         ``"box"``: the box scheme on the characteristic lattice, second order (default);
         ``"richardson"``: the box scheme on the grid and on the grid refined twice (``lam``
         refined by its cubic spline), extrapolated: fourth order, about five times the cost.
+    estimate : bool
+        Estimate the discretization error (default) from the same method on every second
+        point (a quarter of the cost or less; grids of an odd number of points) and warn with
+        :class:`~nobackstep_tutorial.validation.UnderResolvedWarning` when it exceeds 1 % of
+        the kernel's size (:func:`~nobackstep_tutorial.resolution.warn_if_unresolved`). Where
+        every second point is too coarse to solve on (``h^2 max|lam| > 1``) or ``n`` is even,
+        the error of the constant ``lam`` of the largest size is measured against its closed
+        form instead. ``False`` for intermediate solves (Richardson levels).
 
     Returns
     -------
@@ -164,9 +175,37 @@ def solve_rd_kernel(lam: ArrayLike, x: ArrayLike, method: RdMethod = "box") -> F
             f"the grid is too coarse for max|lam| = {largest:.3g}: need h^2 max|lam| / 16 <= "
             f"{MAX_IMPLICIT_WEIGHT} (h = {h:.3g}); refine the grid"
         )
-    if method == "box":
-        return _solve_box(values, grid, h)
-    return _solve_richardson(values, grid, h)
+    solve = _solve_box if method == "box" else _solve_richardson
+    kernel = solve(values, grid, h)
+    if estimate:
+        _estimate_error(kernel, values, grid, h, method, largest)
+    return kernel
+
+
+def _estimate_error(
+    kernel: FloatArray, values: FloatArray, grid: FloatArray, h: float, method: str, largest: float
+) -> None:
+    """Warn when the grid does not resolve ``kernel`` (see :func:`solve_rd_kernel`)."""
+    order = 2 if method == "box" else 4
+    solve = _solve_box if method == "box" else _solve_richardson
+    if coarse_points(grid.size, MIN_POINTS) and 4 * h * h * largest / 16.0 <= MAX_IMPLICIT_WEIGHT:
+        coarse = solve(values[..., ::2], grid[::2], 2 * h)
+        change = relative_change(kernel, coarse, order)
+    else:  # the worst constant lam on this grid, against its closed form
+        flat = values.reshape(-1, grid.size)
+        if flat.shape[0] == 0:
+            return
+        extreme = float(flat.flat[np.argmax(np.abs(flat))])
+        worst = solve(np.full(grid.size, extreme), grid, h)
+        exact = rd_kernel_constant(extreme, grid)
+        size = float(np.max(np.abs(exact)))
+        change = np.array(float(np.max(np.abs(worst - exact))) / size if size > 0 else 0.0)
+        source = f"measured for the constant lam = {extreme:.4g} against its closed form"
+        warn_if_unresolved(
+            change, grid.size, method, order, "reaction-diffusion kernel", source=source
+        )
+        return
+    warn_if_unresolved(change, grid.size, method, order, "reaction-diffusion kernel")
 
 
 def rd_kernel_first_term(lam: ArrayLike, x: ArrayLike) -> FloatArray:

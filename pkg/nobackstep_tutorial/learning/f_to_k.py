@@ -103,7 +103,7 @@ def accurate_pide_kernels(
             for level in range(levels):
                 grid = np.linspace(0.0, 1.0, (n - 1) * 2**level + 1)
                 f = pide_f(grid, gamma1[part], gamma2[part], AMPLITUDE)
-                solutions.append(solve_pide_kernel(f, grid))
+                solutions.append(solve_pide_kernel(f, grid, estimate=False))
             kernels[part] = richardson_pide_kernel(*solutions) if levels > 1 else solutions[0]
             bar.update()
     return kernels
