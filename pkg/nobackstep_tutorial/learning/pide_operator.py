@@ -18,13 +18,16 @@ answers themselves.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+import torch
 from numpy.typing import ArrayLike
 
-from ..kernel_check import POLICIES, apply_policy
+from ..kernel_check import POLICIES, UntrustedKernelWarning, apply_policy
 from ..pide import solve_pide_kernel
 from ..pide_check import pide_relative_residual
+from ..validation import warn
 from .pretrained import LearnedOperator
 
 #: The relative residual above which a learned kernel is reported. It is the accuracy target
@@ -32,6 +35,13 @@ from .pretrained import LearnedOperator
 RESIDUAL_TOLERANCE = 2e-2
 #: The check's subgrid: every second point (51 of the 101 of f_to_k and f_to_k_paper).
 CHECK_STRIDE = 2
+#: A plant whose coefficients hold more than this share (relative L2) between the subgrid's
+#: points (what linear interpolation from the subgrid misses) is checked on the whole grid:
+#: the subgrid cannot see that structure, and its kernel can be 190-390 % off unseen. The
+#: training ball's plants stay below 0.03, the held-out families below 0.014.
+BETWEEN_POINTS_SHARE = 0.02
+#: The share of the tolerance above which an answer's coarse guess is checked too.
+GUESS_CHECK_SHARE = 0.5
 
 
 @dataclass
@@ -69,7 +79,15 @@ class PideKernelOperator(LearnedOperator):
         The check runs on every ``check_stride``-th grid point (:data:`CHECK_STRIDE`; 1: the
         whole grid): the residual on the subgrid estimates the error there, at an eighth of
         the cost for a stride of 2, with the check's own error (fourth order) about
-        ``2e-4`` instead of ``1e-5``, far below the tolerance.
+        ``2e-4`` instead of ``1e-5``, far below the tolerance. A plant with structure between
+        the subgrid's points (:func:`between_points` above :data:`BETWEEN_POINTS_SHARE`) is
+        checked on the whole grid instead.
+
+    A network that corrects a coarse guess (``PideCorrectionNet`` with ``use_guess``) has
+    that guess at hand: the check measures the guess's residual too and returns the guess
+    for the plants where it is the better answer. Where the network cannot answer at all (its
+    coarse guess is singular, ``h g(0) / 2 = 1`` on its coarse grid) ``policy="fallback"``
+    returns the solver's kernels, and the other policies raise a ``ValueError`` saying so.
     """
 
     residual_tolerance: float = RESIDUAL_TOLERANCE
@@ -112,8 +130,44 @@ class PideKernelOperator(LearnedOperator):
                 "g=None, or use nobackstep_tutorial.solve_pide_kernel(f, x, g=g)"
             )
         inputs = (batch_f, batch_g) if self.accepts_g else (batch_f,)
-        output = self.review((batch_f, batch_g), self.evaluate(inputs), check=check, policy=policy)
+        try:
+            answer, guess = self._evaluate_with_guess(inputs)
+        except ValueError as error:  # the network's own coarse solve cannot be done
+            message = (
+                f"{self.name} cannot answer for this plant: its coarse guess failed ({error}); "
+                "the solver can"
+            )
+            if policy != "fallback":
+                raise ValueError(
+                    message + ": use policy='fallback' or nobackstep_tutorial.solve_pide_kernel"
+                ) from error
+            warn(
+                message + "; returned the solver's kernel (solve_pide_kernel)",
+                UntrustedKernelWarning,
+                stacklevel=2,
+            )
+            output = solve_pide_kernel(batch_f, self.x, g=batch_g)
+            return output[0] if single else output
+        output = self.review((batch_f, batch_g), answer, check=check, policy=policy, guess=guess)
         return output[0] if single else output
+
+    def evaluate(self, inputs: tuple[np.ndarray, ...]) -> np.ndarray:
+        """The network's answer to checked, batched inputs, as float64 NumPy."""
+        return self._evaluate_with_guess(inputs)[0]
+
+    def _evaluate_with_guess(
+        self, inputs: tuple[np.ndarray, ...]
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The network's answer, and a correcting network's coarse guess (else ``None``)."""
+        network = self.network
+        if not (self.accepts_g and getattr(network, "use_guess", False)):
+            return super().evaluate(inputs), None
+        tensors = [torch.as_tensor(a, dtype=self.dtype) for a in inputs]
+        with torch.no_grad():  # the network's forward, with the guess kept
+            coarse, guess, scale = network.guess_parts(*tensors)
+            correction = network.decode(network.branch(network.features(*tensors, coarse)))
+            output = guess + scale[:, :, None] * correction
+        return output.to(torch.float64).numpy(), guess.to(torch.float64).numpy()
 
     def review(  # type: ignore[override]
         self,
@@ -122,8 +176,11 @@ class PideKernelOperator(LearnedOperator):
         *,
         check: bool = True,
         policy: str = "warn",
+        guess: np.ndarray | None = None,
     ) -> np.ndarray:
         """Refuse a non-finite answer; then check each kernel's residual (see the class).
+
+        ``guess``, the network's coarse guess where it has one, replaces the answers it beats.
 
         Raises
         ------
@@ -138,9 +195,19 @@ class PideKernelOperator(LearnedOperator):
         step = self.check_stride
         if (self.x.size - 1) % step or (self.x.size - 1) // step < 4:
             step = 1  # the subgrid must be a uniform grid of at least 5 points
-        residual = pide_relative_residual(
-            output[..., ::step, ::step], f[..., ::step, ::step], self.x[::step], g[..., ::step]
-        )
+        residual = self._residual(output, f, g, step)
+        # A correction can be worse than the guess it corrects: where the answer's residual is
+        # not small, the guess's is measured too, and the better of the two is returned.
+        doubtful = np.flatnonzero(residual > GUESS_CHECK_SHARE * self.residual_tolerance)
+        if guess is not None and guess.shape == output.shape and doubtful.size:
+            candidates = np.tril(guess[doubtful])
+            guess_residual = self._residual(candidates, f[doubtful], g[doubtful], step)
+            better = np.isfinite(guess_residual) & (guess_residual < residual[doubtful])
+            if np.any(better):
+                output = output.copy()
+                output[doubtful[better]] = candidates[better]
+                residual = residual.copy()
+                residual[doubtful[better]] = guess_residual[better]
         failing = residual > self.residual_tolerance
         if not np.any(failing):
             return output
@@ -163,3 +230,54 @@ class PideKernelOperator(LearnedOperator):
             noun="kernels",
             stacklevel=3,
         )
+
+    def _residual(self, kernel: np.ndarray, f: np.ndarray, g: np.ndarray, step: int) -> np.ndarray:
+        """The relative residual on the subgrid, or on the whole grid for the plants with
+        structure between the subgrid's points."""
+        residual = pide_relative_residual(
+            kernel[..., ::step, ::step], f[..., ::step, ::step], self.x[::step], g[..., ::step]
+        )
+        if step > 1:
+            unseen = np.flatnonzero(between_points(f, g, step) > BETWEEN_POINTS_SHARE)
+            if unseen.size:
+                residual = residual.copy()
+                residual[unseen] = pide_relative_residual(
+                    kernel[unseen], f[unseen], self.x, g[unseen]
+                )
+        return residual
+
+
+@lru_cache(maxsize=8)
+def _interpolation(n: int, step: int) -> np.ndarray:
+    """The matrix of linear interpolation from every ``step``-th of ``n`` points to all."""
+    nodes = np.arange(0, n, step)
+    matrix = np.zeros((n, nodes.size))
+    for i in range(n):
+        k = min(i // step, nodes.size - 2)
+        t = (i - nodes[k]) / step
+        matrix[i, k] += 1.0 - t
+        matrix[i, k + 1] += t
+    return matrix
+
+
+def between_points(f: np.ndarray, g: np.ndarray, step: int) -> np.ndarray:
+    """Per plant, the share (relative L2) of ``f`` and ``g`` between every ``step``-th point.
+
+    What linear interpolation from the subgrid misses, on the triangle at least two cells
+    below the diagonal (where the interpolation reads no point above it) and along ``g``;
+    the larger of the two shares. ``(n - 1)`` must be a multiple of ``step``.
+    """
+    n = f.shape[-1]
+    matrix = _interpolation(n, step)
+    triangle = np.tril(f)
+    missed = triangle - matrix @ triangle[..., ::step, ::step] @ matrix.T
+    band = np.subtract.outer(np.arange(n), np.arange(n)) >= 2
+    share_f = _share(np.where(band, missed, 0.0), np.where(band, triangle, 0.0), (-2, -1))
+    share_g = _share(g - g[..., ::step] @ matrix.T, g, (-1,))
+    return np.maximum(share_f, share_g)
+
+
+def _share(part: np.ndarray, whole: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    size = np.sqrt(np.sum(whole**2, axis=axes))
+    norm = np.sqrt(np.sum(part**2, axis=axes))
+    return np.where(size > 0, norm / np.where(size > 0, size, 1.0), 0.0)
