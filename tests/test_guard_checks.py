@@ -123,3 +123,48 @@ def test_grid_scale_structure_is_flagged_or_right(amplitude, offset, smooth) -> 
     answer, flagged = call(f)
     error = nb.triangle_relative_l2(answer, exact(f))
     assert flagged or error <= 3 * f_to_k().residual_tolerance, error
+
+
+# --- lambda_to_k: an error estimate beside the certificate --------------------------------------
+
+
+def rd_check(kernels, lam, policy="warn"):
+    from nobackstep_tutorial.learning.lambda_to_k import check_rd_kernels
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        answer = check_rd_kernels("op", lam, kernels, X, policy)
+    return answer, [w for w in caught if issubclass(w.category, nb.UntrustedKernelWarning)]
+
+
+@pytest.mark.parametrize(("scale", "flag"), [(1.06, True), (0.94, True), (1.005, False)])
+def test_the_rd_check_estimates_the_error(scale: float, flag: bool) -> None:
+    lam = np.stack([np.full(101, 14.0), 14 + 6 * np.cos(4 * np.pi * X)])
+    exact_kernels = nb.solve_rd_kernel(lam, X)
+    _, flagged = rd_check(scale * exact_kernels, lam)
+    assert bool(flagged) == flag
+    if flag:
+        assert "estimated relative L2 error 0.06" in str(flagged[0].message)
+        fallback, _ = rd_check(scale * exact_kernels, lam, "fallback")
+        np.testing.assert_array_equal(fallback, exact_kernels)
+
+
+def test_lambda_to_k_falls_back_where_its_guess_cannot_be_solved() -> None:
+    operator = nb.load_pretrained("lambda_to_k")
+    lam = np.full(101, 1e4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        answer = operator(lam, policy="fallback")
+        np.testing.assert_array_equal(answer, nb.solve_rd_kernel(lam, X))
+        with pytest.raises(ValueError, match="policy='fallback' returns the solver's kernel"):
+            operator(lam)
+
+
+def test_lambda_to_k_has_no_false_alarm_on_its_families() -> None:
+    operator = nb.load_pretrained("lambda_to_k")
+    for family in ("training", "fourier", "bump", "ramp", "held-out"):
+        lam = nb.rd_lambda_samples(X, 30, 16, family=family)[0]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            operator(lam)
+        assert not caught, family

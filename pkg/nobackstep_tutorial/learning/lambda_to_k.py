@@ -50,6 +50,9 @@ from .pod_networks import LambdaPodNet
 from .pretrained import count_parameters, save_pretrained, training_facts
 
 GRID_POINTS = 101
+#: The estimated relative L2 error above which a learned kernel is reported (the box scheme
+#: on the operator's grid is the reference: its own error is about 1e-4 in the ball).
+RD_CHECK_TOLERANCE = 2e-2
 N_TRAIN, N_TEST, N_HELD_OUT = 2000, 200, 200
 TRAIN_SEED, TEST_SEED, HELD_OUT_SEED = 14, 15, 16
 
@@ -229,13 +232,18 @@ def check_rd_kernels(
 ) -> np.ndarray:
     """The run-time check of a ``lam -> k`` operator's answers (batched).
 
-    Every kernel ``kernels[b]`` is certified for its ``lam[b]`` by
+    Two measures, side by side. The error estimate: each answer against the box scheme's
+    kernel on the operator's own grid (second order, about ``1e-4`` off inside the ball, at
+    a few per cent of the network's cost), reported above :data:`RD_CHECK_TOLERANCE`. The
+    certificate: every kernel ``kernels[b]`` is certified for its ``lam[b]`` by
     :func:`~nobackstep_tutorial.rd_stability.rd_certify`, which takes the decision of
     :func:`~nobackstep_tutorial.rd_stability.rd_certificate` (residual-based: it needs no
     exact kernel) batched, and with a Frobenius bound in place of an eigenvalue problem
-    wherever that bound suffices. For those not certified (no positive decay rate) a
-    :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` names how many and
-    the worst perturbation; with ``policy="fallback"`` their kernels are replaced by
+    wherever that bound suffices; a kernel is reported when it loses the certificate that
+    the solver's kernel has (where both fail, the certificate is too conservative to judge).
+    For the kernels reported a
+    :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` names how many, the
+    worst error and its certificate; with ``policy="fallback"`` their kernels are replaced by
     :func:`~nobackstep_tutorial.reaction_diffusion.solve_rd_kernel`'s; with
     ``policy="raise"`` a ``ValueError`` carries the same message.
 
@@ -250,22 +258,49 @@ def check_rd_kernels(
     """
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+    try:  # the full-resolution reference: the box scheme costs a few per cent of a call
+        reference = solve_rd_kernel(lam, x, estimate=False)
+    except ValueError:
+        reference = None  # a lam the grid cannot take: no estimate, no trust
+    if reference is None:
+        error = np.full(len(lam), np.inf)
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            error = triangle_relative_l2(kernels, reference)
+        error = np.where(np.isfinite(error), error, np.inf)
     decision = rd_certify(lam, kernels, x)
-    failed = np.flatnonzero(~decision.certified)
+    uncertified = ~decision.certified
+    lost = np.zeros_like(uncertified)
+    if reference is not None and np.any(uncertified):  # the exact design's own certificate
+        lost[uncertified] = rd_certify(lam[uncertified], reference[uncertified], x).certified
+    failed = np.flatnonzero((error > RD_CHECK_TOLERANCE) | lost)
     if failed.size == 0:
         return kernels
-    worst = float(decision.perturbation[failed].max())
-    message = (
-        f"{name}: {failed.size} of {decision.certified.size} kernel(s) fail the stability "
-        f"certificate (perturbation up to {worst:.3g}, the target's decay rate is "
-        f"{np.pi**2:.3g})"
+    worst = int(failed[np.argmax(error[failed])])
+    certified = "certified" if decision.certified[worst] else "not certified"
+    exact = (
+        ""
+        if reference is None
+        else (", as is the solver's kernel" if not lost[worst] and uncertified[worst] else "")
     )
+    message = (
+        f"{name}: {failed.size} of {decision.certified.size} kernel(s) fail the check "
+        f"(worst: plant {worst}, estimated relative L2 error {error[worst]:.3g} against the "
+        f"full-grid solver, tolerance {RD_CHECK_TOLERANCE:.3g}; stability certificate "
+        f"{certified}{exact}, perturbation {float(decision.perturbation[worst]):.3g} against "
+        f"the target's decay rate {np.pi**2:.3g}; {int(lost.sum())} kernel(s) lose the "
+        "certificate that the exact design has)"
+    )
+    if reference is None:
+        replacement = lambda: solve_rd_kernel(lam[failed], x)  # noqa: E731 - raises, clearly
+    else:
+        replacement = lambda: reference[failed]  # noqa: E731
     return apply_policy(
         message,
         policy,
         kernels,
         failed,
-        lambda: solve_rd_kernel(lam[failed], x),
+        replacement,
         replacement="the solver's kernel (solve_rd_kernel)",
         noun="kernels",
         stacklevel=4,

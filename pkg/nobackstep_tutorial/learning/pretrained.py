@@ -35,6 +35,7 @@ from ..grids import FloatArray, check_grid
 from ..kernel_check import (
     DEFAULT_TOLERANCE,
     POLICIES,
+    UntrustedKernelWarning,
     apply_policy,
     check_kernels,
 )
@@ -329,10 +330,35 @@ class LearnedOperator:
             raise ValueError(f"the inputs must have the same shape, got {shapes}")
         single = arrays[0].ndim == expected[0][1]
         batched = tuple(a[None] if single else a for a in arrays)
-        output = self.review(batched, self.evaluate(batched), check=bool(check), policy=policy)
+        try:
+            answer = self.evaluate(batched)
+        except ValueError as error:
+            if self.kind != "rd-kernel":
+                raise
+            answer = self._solver_instead(batched[0], error, policy)
+            return answer[0] if single else answer
+        output = self.review(batched, answer, check=bool(check), policy=policy)
         if single:
             output = output[0]
         return float(output) if np.ndim(output) == 0 else output
+
+    def _solver_instead(self, lam: np.ndarray, error: ValueError, policy: str) -> np.ndarray:
+        """The solver's kernels where the network's own coarse guess cannot be computed."""
+        from ..reaction_diffusion import solve_rd_kernel
+
+        message = f"{self.name} cannot answer for this lam: its coarse guess failed ({error})"
+        if policy != "fallback":
+            raise ValueError(
+                message + "; policy='fallback' returns the solver's kernel on the operator's "
+                "grid (nobackstep_tutorial.solve_rd_kernel) where it can be solved"
+            ) from error
+        kernels = solve_rd_kernel(lam, self.x)  # raises with its own reason where it cannot
+        warn(
+            message + "; returned the solver's kernel (solve_rd_kernel)",
+            UntrustedKernelWarning,
+            stacklevel=3,
+        )
+        return kernels
 
     @property
     def check_tolerance(self) -> float:
