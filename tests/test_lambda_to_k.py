@@ -114,7 +114,7 @@ def test_bad_arguments_raise(tiny_data) -> None:
     with pytest.raises(ValueError, match="policy"):
         lk.check_rd_kernels("tiny", tiny_data.lam[:1], tiny_data.kernel[:1], X, "ignore")
     wrong = tiny_data.kernel[:1] + 5.0
-    with pytest.raises(ValueError, match="fail the check .* stability certificate not certified"):
+    with pytest.raises(ValueError, match=r"fail the check .* certificate not certified"):
         lk.check_rd_kernels("tiny", tiny_data.lam[:1], wrong, X, "raise")
 
 
