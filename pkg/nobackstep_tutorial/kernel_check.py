@@ -39,6 +39,13 @@ from .validation import as_real_array, warn
 
 #: The default tolerance of the estimated relative L2 error.
 DEFAULT_TOLERANCE = 2e-2
+#: The largest residual norm ``rho`` trusted. The exact design reaches zero in finite time
+#: (``rho = 0``, no rate limit); ``rho`` below one certifies decay at ``ln(1/rho)`` only, with
+#: a transient bound ``1/(1 - rho)``: at ``rho = 0.5`` a rate of ``ln 2`` and a bound of 2.
+#: Kernels of sharp steps with ``rho`` from 0.5 to 0.9, inside the L2 tolerance, gave closed
+#: loops that peaked at 40-60 times their initial state; the book's held-out families stay
+#: below 0.25.
+RHO_LIMIT = 0.5
 
 #: What a learned operator may do with answers that fail their run-time check
 #: (:func:`apply_policy`).
@@ -75,13 +82,21 @@ class KernelCheck:
 
     @property
     def trusted(self) -> np.ndarray:
-        """``rho < 1`` and ``eta <= tolerance``, per plant."""
-        return (self.residual_l1 < 1.0) & (self.estimated_error <= self.tolerance)
+        """``rho < RHO_LIMIT`` and ``eta <= tolerance``, per plant."""
+        return (self.residual_l1 < RHO_LIMIT) & (self.estimated_error <= self.tolerance)
 
     def describe(self, index: int) -> str:
         """One sentence on plant ``index``: the measured residual and what it means."""
         rho, eta = float(self.residual_l1[index]), float(self.estimated_error[index])
-        if rho < 1.0:
+        if RHO_LIMIT <= rho < 1.0:
+            meaning = (
+                f"below 1, but the loop under this kernel is certified to decay only at "
+                f"{float(self.certified_rate[index]):.3g} (the exact design reaches zero in "
+                f"finite time), with a transient bound 1/(1 - rho) = {1 / (1 - rho):.3g}; "
+                f"trusted below rho = {RHO_LIMIT:g}; the kernel is off by about {eta:.2g} "
+                f"relative L2 (tolerance {self.tolerance:.2g})"
+            )
+        elif rho < 1.0:
             meaning = (
                 f"below 1, so the loop under this kernel still decays at a rate of at least "
                 f"{float(self.certified_rate[index]):.3g}, but the kernel is off by about "
@@ -132,9 +147,11 @@ def check_kernels(
     weights = trapezoid_weights(grid.size, h)
     rho = np.abs(delta) @ weights
     error = -delta + convolve(k_hat, delta, h)
-    norm = np.sqrt((k_hat**2) @ weights)
     error_norm = np.sqrt((error**2) @ weights)
-    # a zero kernel is judged by its absolute error (the kernel of beta = 0 is zero)
+    # Relative to the larger of k_hat and the estimated exact kernel k_hat + error: a zero
+    # (or tiny) k_hat for a small beta is judged against the kernel it should be, not
+    # against itself (which trusted k_hat = 0 for every beta with ||beta||_L2 <= tolerance).
+    norm = np.maximum(np.sqrt((k_hat**2) @ weights), np.sqrt(((k_hat + error) ** 2) @ weights))
     eta = np.where(norm > 0, error_norm / np.where(norm > 0, norm, 1.0), error_norm)
     with np.errstate(divide="ignore"):
         rate = np.where(rho < 1, -np.log(np.where(rho < 1, rho, 1.0)), -np.inf)
