@@ -67,3 +67,28 @@ def test_the_book_held_out_families_stay_trusted_by_the_shipped_operator() -> No
         )
         assert result.trusted.all(), family
 
+
+def test_beta_to_k_returns_its_guess_where_the_correction_is_worse(monkeypatch) -> None:
+    from nobackstep_tutorial import resources
+    from nobackstep_tutorial.learning.correction_networks import coarse_remainder
+
+    if resources.checkout_data_dir() is None:
+        pytest.skip("needs the checkout's data/")
+    operator = nb.load_pretrained("beta_to_k")
+    x = operator.x
+    beta = np.stack([nb.chebyshev_beta(x, g, amplitude=4.0) for g in (2.0, 5.0, 7.0)])
+    honest = operator(beta)
+    real = operator.evaluate
+
+    def spoiled(inputs):
+        out = real(inputs).copy()
+        out[1] += 0.3 * np.abs(out[1]).max()  # the second plant's correction is wrecked
+        return out
+
+    monkeypatch.setattr(operator, "evaluate", spoiled)
+    answer = operator(beta)
+    guess = -beta[1] + coarse_remainder(beta[1:2], operator.network.stride)[0]
+    np.testing.assert_array_equal(answer[1], guess)
+    np.testing.assert_array_equal(answer[[0, 2]], honest[[0, 2]])
+    exact = nb.solve_kernel(beta[1], x, "richardson")
+    assert np.linalg.norm(answer[1] - exact) < 0.05 * np.linalg.norm(exact)

@@ -5,7 +5,7 @@
   larger than a bound, both before reading a byte, and reads at most the bound.
 * :func:`write_atomically` writes several files as one unit: every file goes to a temporary
   file in the target folder first (flushed to disk), and only when all are written are they
-  moved into place with :func:`os.replace`, in the order given (the last one is the file that
+  moved into place with ``os.replace``, in the order given (the last one is the file that
   binds the others, e.g. a metadata file holding their checksums). A failure before that
   point (an exception, an interrupt) leaves the old files untouched.
 * :func:`folder_lock` serializes writers of one folder entry across threads and processes

@@ -53,10 +53,10 @@ _RECORDER: contextvars.ContextVar[list[tuple[type[Warning], str]] | None] = cont
 def warn(message: str, category: type[Warning], stacklevel: int = 1) -> None:
     """Emit a warning of the package, or record it where :func:`recording_warnings` is active.
 
-    Recording never touches the global filters of :mod:`warnings` (which
+    Recording never touches the global filters of ``warnings`` (which
     ``warnings.catch_warnings`` replaces for the whole process, so that two threads using it
     at once leave them broken): the recorder is a context variable, private to the thread.
-    ``stacklevel`` counts from the caller of this function, as for :func:`warnings.warn`.
+    ``stacklevel`` counts from the caller of this function, as for ``warnings.warn``.
     """
     recorder = _RECORDER.get()
     if recorder is not None:

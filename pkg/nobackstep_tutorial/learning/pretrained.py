@@ -35,6 +35,7 @@ from ..grids import FloatArray, check_grid
 from ..kernel_check import (
     DEFAULT_TOLERANCE,
     POLICIES,
+    KernelCheck,
     UntrustedKernelWarning,
     apply_policy,
     check_kernels,
@@ -42,7 +43,7 @@ from ..kernel_check import (
 from ..kernels import solve_kernel
 from ..validation import as_real_array, warn
 from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
-from .correction_networks import CoarseCorrectionONet
+from .correction_networks import CoarseCorrectionONet, coarse_remainder
 from .feedback_check import review_composed_law
 from .feedback_networks import KernelMLP, KernelQuadratureFeedback, PaperFeedbackNet
 from .kernel_deeponet import KernelDeepONet
@@ -342,6 +343,36 @@ class LearnedOperator:
             output = output[0]
         return float(output) if np.ndim(output) == 0 else output
 
+    def _prefer_guess(
+        self, beta: np.ndarray, output: np.ndarray, result: KernelCheck
+    ) -> tuple[np.ndarray, KernelCheck]:
+        """The coarse guess ``-beta + G(beta)`` where it checks better than the correction.
+
+        Only answers whose estimated error exceeds half the tolerance are compared (the
+        guess costs a coarse solve); the check's result is updated for those replaced.
+        """
+        doubtful = np.flatnonzero(result.estimated_error > 0.5 * result.tolerance)
+        if doubtful.size == 0:
+            return output, result
+        guess = -beta[doubtful] + coarse_remainder(beta[doubtful], self.network.stride)
+        if not np.all(np.isfinite(guess)):
+            return output, result
+        other = check_kernels(beta[doubtful], guess, self.x, tolerance=result.tolerance)
+        better = (other.estimated_error < result.estimated_error[doubtful]) & (
+            other.residual_l1 <= result.residual_l1[doubtful]
+        )
+        if not np.any(better):
+            return output, result
+        rows = doubtful[better]
+        output = output.copy()
+        output[rows] = guess[better]
+        fields = {}
+        for name in ("residual_l1", "residual_sup", "estimated_error", "certified_rate"):
+            values = getattr(result, name).copy()
+            values[rows] = getattr(other, name)[better]
+            fields[name] = values
+        return output, KernelCheck(**fields, tolerance=result.tolerance)
+
     def _solver_instead(self, lam: np.ndarray, error: ValueError, policy: str) -> np.ndarray:
         """The solver's kernels where the network's own coarse guess cannot be computed."""
         from ..reaction_diffusion import solve_rd_kernel
@@ -424,6 +455,8 @@ class LearnedOperator:
             return check_rd_kernels(self.name, inputs[0], output, self.x, policy)
         beta = inputs[0]
         result = check_kernels(beta, output, self.x, tolerance=self.check_tolerance)
+        if isinstance(self.network, CoarseCorrectionONet):
+            output, result = self._prefer_guess(beta, output, result)
         flagged = np.flatnonzero(~result.trusted)
         if flagged.size == 0:
             return output
