@@ -45,10 +45,8 @@ def test_adaptive_runs_in_threads_keep_their_own_warnings_and_the_filters() -> N
     barrier = threading.Barrier(len(maps))
 
     def run(label: str) -> nb.AdaptiveTrajectory:
-        barrier.wait()
-        with warnings.catch_warnings():  # the test's own, in its thread: re-emits are hidden
-            warnings.simplefilter("ignore")
-            return nb.simulate_adaptive(BETA, X, np.ones_like(X), 0.5, kernel_map=maps[label][0])
+        barrier.wait()  # (no catch_warnings here: it is what broke the filters)
+        return nb.simulate_adaptive(BETA, X, np.ones_like(X), 0.5, kernel_map=maps[label][0])
 
     with ThreadPoolExecutor(len(maps)) as pool:
         runs = dict(zip(maps, pool.map(run, maps), strict=True))
