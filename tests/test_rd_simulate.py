@@ -204,7 +204,7 @@ def test_certificate_needs_a_zero_boundary_column() -> None:
         ({"kernel": np.zeros((41, 41)), "controller": lambda t, u: 0.0}, "either kernel"),
         ({"controller": lambda t, u: float("nan")}, "returned nan"),
         ({"controller": 3.0}, "callable"),
-        ({"dt": 1e-9}, "GiB"),
+        ({"dt": 1e-9}, "more than the 1,000,000 allowed"),
     ],
 )
 def test_simulator_refuses_bad_arguments(kwargs, message: str) -> None:
