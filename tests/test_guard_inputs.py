@@ -138,3 +138,63 @@ def test_an_operator_answers_or_names_the_argument(name, scale, shape, dtype) ->
             assert argument in str(error) or "the network's answer" in str(error)
             return
     assert np.all(np.isfinite(answer))
+
+
+grids = st.sampled_from(
+    [
+        np.linspace(0, 1, 21),
+        np.linspace(0, 1, 4),
+        np.linspace(0, 2, 21),
+        np.r_[0.0, np.sort(np.random.default_rng(0).uniform(0, 1, 19)), 1.0],
+        np.linspace(0, 1, 21) + 0j,
+        np.linspace(0, 1, 21)[::-1],
+        "0 to 1",
+        None,
+        np.full(21, np.nan),
+    ]
+)
+coefficients = st.sampled_from(["ok", "nan", "complex", "short", "huge", "dict", "3d"])
+
+
+def coefficient(kind: str, shape: tuple[int, ...]):
+    base = np.ones(shape)
+    return {
+        "ok": base,
+        "nan": base * np.nan,
+        "complex": base + 1j,
+        "short": base[..., :-1],
+        "huge": base * 1e200,
+        "dict": {"values": base},
+        "3d": base[None, None, None],
+    }[kind]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    x=grids,
+    kind=coefficients,
+    solver=st.sampled_from(["rd", "pide", "check", "kernel"]),
+)
+def test_the_solvers_answer_or_name_the_argument(x, kind, solver) -> None:
+    n = 21
+    calls = {
+        "rd": (lambda: nb.solve_rd_kernel(coefficient(kind, (n,)), x), ("lam", "x")),
+        "pide": (lambda: nb.solve_pide_kernel(coefficient(kind, (n, n)), x), ("f", "x")),
+        "check": (
+            lambda: nb.check_kernels(coefficient(kind, (n,)), np.zeros(n), x),
+            ("beta", "kernel_hat", "x"),
+        ),
+        "kernel": (lambda: nb.solve_kernel(coefficient(kind, (n,)), x), ("beta", "x")),
+    }
+    run, names = calls[solver]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # under-resolved answers warn; the property is below
+        try:
+            answer = run()
+        except ValueError as error:
+            text = str(error)
+            assert any(name in text for name in (*names, "grid", "float64", "range")), text
+            return
+    values = answer.residual_l1 if solver == "check" else answer
+    assert np.all(np.isfinite(values))
+    assert kind == "ok" and isinstance(x, np.ndarray) and x.size == n
