@@ -422,10 +422,13 @@ class LearnedOperator:
         :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`, stating the
         measured residual and what it means for stability; ``"fallback"`` also replaces them
         by the fourth-order solver's kernel (and says so); ``"raise"`` raises.
-        A reaction-diffusion kernel operator (``"rd-kernel"``) computes each kernel's
-        residual-based stability certificate instead
+        A reaction-diffusion kernel operator (``"rd-kernel"``) estimates each kernel's error
+        against the box scheme on its grid and computes its residual-based stability
+        certificate beside it
         (:func:`~nobackstep_tutorial.learning.lambda_to_k.check_rd_kernels`, batched: about
-        2 ms per kernel at 101 points, several times a batched solve), with the same policies.
+        2 ms per kernel at 101 points), with the same policies; where its own coarse guess
+        cannot be computed, ``"fallback"`` returns the solver's kernel. A kernel operator
+        that corrects a coarse guess returns the guess where it checks better.
         A composed feedback law (a network that computes a kernel ``k_hat`` first) checks the
         kernel of each distinct plant in the same way, on its kernel network's grid
         (:func:`~nobackstep_tutorial.learning.feedback_check.review_composed_law`;
