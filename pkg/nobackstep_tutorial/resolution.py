@@ -71,7 +71,8 @@ def warn_if_unresolved(
     stacklevel: int = 3,
     source: str = COARSE_SOURCE,
 ) -> float:
-    """Warn with :class:`UnderResolvedWarning` when the worst ``estimate`` exceeds
+    """Warn with :class:`~nobackstep_tutorial.validation.UnderResolvedWarning` when the
+    worst ``estimate`` exceeds
     :data:`WARN_ABOVE`; return the worst estimate. ``source`` says how it was estimated."""
     worst = float(np.max(estimate, initial=0.0))
     if worst > WARN_ABOVE:
