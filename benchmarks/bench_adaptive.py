@@ -10,7 +10,7 @@ book's ``beta = 6 cos(3 arccos x)`` (open-loop unstable), the loop starts from
   ``c99cde4`` (``bench_kernels.solve_kernel_c99cde4``) is timed beside today's, alternately
   in the same run; with an operator, its call is taken apart (``per call, part``): the
   coarse guess, the network given the guess, its own check
-  (:func:`nobackstep_tutorial.kernel_check.check_kernels`), and the rest (validation and
+  (:func:`nobackstep_tutorial.transport.check.check_kernels`), and the rest (validation and
   conversions) as the difference to the whole call;
 * ``adaptive run``: the whole simulation, with the shares of its wall time spent in the
   kernel map and in the check, for both designs, with the kernel recomputed every step
@@ -42,7 +42,7 @@ from bench_kernels import alternate_seconds, solve_kernel_c99cde4
 from timing import median_seconds, print_table, write_results
 
 from nobackstep_tutorial import chebyshev_beta, kernel_residual, simulate_adaptive, solve_kernel
-from nobackstep_tutorial.kernel_check import check_kernels
+from nobackstep_tutorial.transport.check import check_kernels
 
 GAMMA = 3.0  # the book's gamma = 3 plant, open-loop growth rate 0.73
 T_END = 20.0

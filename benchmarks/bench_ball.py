@@ -11,7 +11,8 @@ Rows of three kinds, written to ``results/ball.json``:
   (trained on ``6 cos(gamma arccos x)`` only), and the numerical references: the 51-point
   trapezoid guess alone, the trapezoid rule on all 1001 points, and the fourth-order solve on
   101 points (both coarse solves prolonged by a cubic spline of ``k + beta``). The families
-  are the held-out ones of :data:`nobackstep_tutorial.ball.HELD_OUT_FAMILIES` (the published
+  are the held-out ones of :data:`nobackstep_tutorial.transport.ball.HELD_OUT_FAMILIES` (the
+  published
   code's default ``5 cos(gamma arccos x)`` among them) and the paper's own.
 * ``"special"``: ``beta = 0`` (sup of the answer) and ``6 cos(40 arccos x)``, beyond what the
   101 sensors resolve (its error, and whether the run-time check flags it).
@@ -36,8 +37,6 @@ from scipy.interpolate import CubicSpline
 from timing import median_seconds, print_table, write_results
 
 from nobackstep_tutorial import UntrustedKernelWarning, check_kernels, load_pretrained
-from nobackstep_tutorial.ball import HELD_OUT_FAMILIES
-from nobackstep_tutorial.kernels import solve_kernel
 from nobackstep_tutorial.learning.beta_to_k import (
     BALL_NETWORK,
     BALL_TRAINING,
@@ -46,6 +45,8 @@ from nobackstep_tutorial.learning.beta_to_k import (
     held_out_dataset,
     kernel_dataset,
 )
+from nobackstep_tutorial.transport.ball import HELD_OUT_FAMILIES
+from nobackstep_tutorial.transport.kernels import solve_kernel
 
 SEED = 2027  # test plants: a seed no training or metadata used
 #: The plain DeepONet of the comparison (amplitude output scaling, remainder k + beta).

@@ -9,7 +9,7 @@ read.
 Solvers compared:
 
 * ``published loops``: the paper's published loop, transcribed index for index
-  (:func:`nobackstep_tutorial.published.rectangle_kernel_loops`), on its own grid
+  (:func:`nobackstep_tutorial.transport.published.rectangle_kernel_loops`), on its own grid
   ``np.linspace(dx, 1, n - 1)``: the same spacing as the book's grid of ``n`` points, without
   the node ``x = 0``; its error is measured at its own nodes;
 * ``trapezoid (row recursion)``: the second-order rule solved row by row with NumPy, the
@@ -42,9 +42,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 from timing import median_seconds, merge_results, print_table, write_results
 
-from nobackstep_tutorial import chebyshev_beta, kernels, simulate, solve_kernel
+from nobackstep_tutorial import chebyshev_beta, simulate, solve_kernel
 from nobackstep_tutorial.grids import check_grid, check_values
-from nobackstep_tutorial.published import published_grid, rectangle_kernel_loops
+from nobackstep_tutorial.transport import kernels
+from nobackstep_tutorial.transport.published import published_grid, rectangle_kernel_loops
 
 
 def trapezoid_row_recursion(beta: np.ndarray, dx: float) -> np.ndarray:
@@ -63,10 +64,10 @@ def solve_kernel_c99cde4(beta: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The trapezoid solver as it was at commit ``c99cde4``, for the side-by-side rows.
 
     Its resolution guard computed the grid it would name in a message at every call
-    (:func:`~nobackstep_tutorial.kernels.points_needed`, a bisection over
-    :func:`~nobackstep_tutorial.kernels.predicted_relative_error`) and evaluated the exact
+    (:func:`~nobackstep_tutorial.transport.kernels.points_needed`, a bisection over
+    :func:`~nobackstep_tutorial.transport.kernels.predicted_relative_error`) and evaluated the exact
     worst case for both extremes of ``beta``; every kernel then went through the FFT's
-    Newton iteration (:func:`~nobackstep_tutorial.kernels.series_reciprocal`), the
+    Newton iteration (:func:`~nobackstep_tutorial.transport.kernels.series_reciprocal`), the
     recurrence only for fast-growing rows. The refusals are left out (the benchmark's
     plants are resolved); the functions it called are unchanged in the package.
     """

@@ -97,7 +97,7 @@ def kernel_inputs(name: str, x: np.ndarray, batch: int, rng: np.random.Generator
         }
         return [beta, state], backstepping_control(reference, state, x), controls
     from nobackstep_tutorial.learning.f_to_k import AMPLITUDE, GAMMA_RANGE, accurate_pide_kernels
-    from nobackstep_tutorial.pide import richardson_pide_kernel, solve_pide_kernel
+    from nobackstep_tutorial.pide.kernels import richardson_pide_kernel, solve_pide_kernel
 
     gamma1, gamma2 = rng.uniform(*GAMMA_RANGE, batch), rng.uniform(*GAMMA_RANGE, batch)
     f, f_fine = pide_f(x, gamma1, gamma2, AMPLITUDE), pide_f(_finer(x), gamma1, gamma2, AMPLITUDE)

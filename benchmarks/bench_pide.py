@@ -22,7 +22,7 @@ from nobackstep_tutorial import (
     simulate_pide,
     solve_pide_kernel,
 )
-from nobackstep_tutorial.published import pide_kernel_loops
+from nobackstep_tutorial.transport.published import pide_kernel_loops
 
 GAMMAS = (6.0, 6.0)
 

@@ -8,7 +8,7 @@ mean and worst relative L2 error and seconds per kernel (batches of the whole te
 
 * the solver (trapezoid rule on the operators' 101 points);
 * the coarse guess alone (Romberg extrapolation of trapezoid solves on 26 and 51 points,
-  interpolated: :func:`nobackstep_tutorial.pide_coarse.coarse_pide_kernel`), no learning,
+  interpolated: :func:`nobackstep_tutorial.pide.coarse.coarse_pide_kernel`), no learning,
   and the cheaper guess without the extrapolation (the trapezoid solve on 26 points,
   interpolated);
 * ``f_to_k_paper``, trained on the paper's family only (``g = 0``; families with ``g != 0``
@@ -49,7 +49,7 @@ from nobackstep_tutorial import (
 )
 from nobackstep_tutorial.learning import f_to_k_ball
 from nobackstep_tutorial.learning.pide_operator import PideKernelOperator
-from nobackstep_tutorial.pide_ball import (
+from nobackstep_tutorial.pide.ball import (
     PIDE_BALL_BOUND,
     PIDE_G_BOUND,
     PIDE_HELD_OUT_FAMILIES,
@@ -58,7 +58,7 @@ from nobackstep_tutorial.pide_ball import (
     pide_kernel_labels,
     pide_label_refinement_error,
 )
-from nobackstep_tutorial.pide_coarse import coarse_pide_kernel
+from nobackstep_tutorial.pide.coarse import coarse_pide_kernel
 
 SEED = 2026
 PAPER_SEED = 7

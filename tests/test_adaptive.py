@@ -15,8 +15,8 @@ from nobackstep_tutorial import (
     solve_kernel,
     validation,
 )
-from nobackstep_tutorial.adaptive import MAX_STEPS
-from nobackstep_tutorial.adaptive_laws import project_to_ball
+from nobackstep_tutorial.adaptive.laws import project_to_ball
+from nobackstep_tutorial.adaptive.loop import MAX_STEPS
 from nobackstep_tutorial.grids import integrate
 
 DESIGNS = ("passive", "lyapunov")

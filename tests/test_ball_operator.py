@@ -9,7 +9,6 @@ import pytest
 import torch
 
 from nobackstep_tutorial import UntrustedKernelWarning, load_pretrained, solve_kernel
-from nobackstep_tutorial.ball import BALL_BOUND, HELD_OUT_FAMILIES
 from nobackstep_tutorial.learning.beta_to_k import (
     BALL_CHECK_TOLERANCE,
     KernelDataset,
@@ -29,6 +28,7 @@ from nobackstep_tutorial.learning.pretrained import (
     default_data_dir,
     save_pretrained,
 )
+from nobackstep_tutorial.transport.ball import BALL_BOUND, HELD_OUT_FAMILIES
 
 TINY = {
     "sensors": 11,

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nobackstep_tutorial import PlantSample, ball_functions, held_out_functions, solve_kernel
-from nobackstep_tutorial.ball import (
+from nobackstep_tutorial.transport.ball import (
     BALL_COMPONENTS,
     HELD_OUT_FAMILIES,
     label_refinement_error,

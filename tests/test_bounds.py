@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nobackstep_tutorial import bounds
+from nobackstep_tutorial.transport import bounds
 
 
 def test_epsilon_star_is_largest_at_c_equal_two() -> None:

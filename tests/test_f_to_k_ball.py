@@ -21,12 +21,12 @@ from nobackstep_tutorial import (
 from nobackstep_tutorial.learning import f_to_k_ball as fb
 from nobackstep_tutorial.learning.pide_correction_networks import PideCorrectionNet
 from nobackstep_tutorial.learning.pretrained import ARCHITECTURES, save_pretrained
-from nobackstep_tutorial.pide import richardson_pide_kernel
-from nobackstep_tutorial.pide_coarse import (
+from nobackstep_tutorial.pide.coarse import (
     coarse_pide_kernel,
     lagrange_weights,
     triangle_interpolation_matrix,
 )
+from nobackstep_tutorial.pide.kernels import richardson_pide_kernel
 
 X = np.linspace(0.0, 1.0, 101)
 # sha256 of data/f_to_k.pt before the whole-ball operator took the name: f_to_k_paper's

@@ -14,7 +14,7 @@ from nobackstep_tutorial import (
     random_smooth_functions,
     simulate,
 )
-from nobackstep_tutorial.feedback import (
+from nobackstep_tutorial.transport.feedback import (
     adversarial_lipschitz,
     control_errors,
     exact_controller,

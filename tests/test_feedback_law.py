@@ -10,8 +10,6 @@ import pytest
 import torch
 
 from nobackstep_tutorial import LearnedOperator, feedback_law, load_pretrained, relative_l2
-from nobackstep_tutorial.kernel_check import UntrustedKernelWarning
-from nobackstep_tutorial.kernels import solve_kernel
 from nobackstep_tutorial.learning import feedback_law as learned_law
 from nobackstep_tutorial.learning.feedback_data import RECIPES, make_dataset
 from nobackstep_tutorial.learning.feedback_law import (
@@ -34,6 +32,8 @@ from nobackstep_tutorial.learning.feedback_networks import (
 )
 from nobackstep_tutorial.learning.pretrained import OutOfDistributionWarning, default_data_dir
 from nobackstep_tutorial.train import TRAINERS
+from nobackstep_tutorial.transport.check import UntrustedKernelWarning
+from nobackstep_tutorial.transport.kernels import solve_kernel
 
 X = np.linspace(0, 1, 101)
 

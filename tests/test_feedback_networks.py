@@ -12,7 +12,6 @@ from helpers import save_small
 
 from nobackstep_tutorial import OutOfDistributionWarning, load_pretrained
 from nobackstep_tutorial.grids import quadrature_weights
-from nobackstep_tutorial.kernel_check import UntrustedKernelWarning
 from nobackstep_tutorial.learning.correction_networks import CoarseCorrectionONet
 from nobackstep_tutorial.learning.feedback_networks import (
     KERNEL_NETWORKS,
@@ -23,6 +22,7 @@ from nobackstep_tutorial.learning.feedback_networks import (
 )
 from nobackstep_tutorial.learning.kernel_deeponet import KernelDeepONet
 from nobackstep_tutorial.learning.pretrained import count_parameters
+from nobackstep_tutorial.transport.check import UntrustedKernelWarning
 
 
 def test_paper_network_has_the_published_parameter_count() -> None:

@@ -100,7 +100,7 @@ def test_the_coarse_guess_is_returned_where_the_correction_is_worse(monkeypatch)
 
 
 def test_the_held_out_families_are_checked_on_the_subgrid() -> None:
-    from nobackstep_tutorial.pide_ball import PIDE_HELD_OUT_FAMILIES
+    from nobackstep_tutorial.pide.ball import PIDE_HELD_OUT_FAMILIES
 
     for family in PIDE_HELD_OUT_FAMILIES:
         samples = nb.pide_held_out_functions(X, family, 16, seed=0)

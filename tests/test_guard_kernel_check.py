@@ -54,7 +54,8 @@ def test_a_kernel_with_a_weak_certificate_is_flagged(amplitude: float) -> None:
 
 
 def test_the_book_held_out_families_stay_trusted_by_the_shipped_operator() -> None:
-    from nobackstep_tutorial import ball, resources
+    from nobackstep_tutorial import resources
+    from nobackstep_tutorial.transport import ball
 
     if resources.checkout_data_dir() is None:
         pytest.skip("needs the checkout's data/")

@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import nobackstep_tutorial as nb
-from nobackstep_tutorial.reaction_diffusion import rd_kernel_constant
+from nobackstep_tutorial.reaction_diffusion.kernels import rd_kernel_constant
 from nobackstep_tutorial.validation import UnderResolvedWarning
 
 

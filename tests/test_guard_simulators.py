@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import nobackstep_tutorial as nb
-from nobackstep_tutorial.pide_simulate import simulate_pide
-from nobackstep_tutorial.rd_simulate import MAX_RD_STEPS
+from nobackstep_tutorial.pide.simulate import simulate_pide
+from nobackstep_tutorial.reaction_diffusion.simulate import MAX_RD_STEPS
 
 X = np.linspace(0, 1, 21)
 U0 = np.sin(np.pi * X)

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 import nobackstep_tutorial as nb
-from nobackstep_tutorial import bounds, grids, kernels, laplace, spectrum, validation
-from nobackstep_tutorial.feedback import adversarial_lipschitz, feedback_gradients
+from nobackstep_tutorial import grids, validation
 from nobackstep_tutorial.progress import wants_progress
-from nobackstep_tutorial.simulate import upwind_interpolation
+from nobackstep_tutorial.transport import bounds, kernels, laplace, spectrum
+from nobackstep_tutorial.transport.feedback import adversarial_lipschitz, feedback_gradients
+from nobackstep_tutorial.transport.simulate import upwind_interpolation
 from nobackstep_tutorial.validation import RoundoffWarning, UnderResolvedWarning
 
 X101 = np.linspace(0, 1, 101)
@@ -372,7 +373,7 @@ def test_progress_is_quiet_under_pytest_unless_asked(
 
 
 def test_moved_names_are_importable_from_their_old_and_new_homes() -> None:
-    from nobackstep_tutorial.feedback import quadrature_weights as old_home
+    from nobackstep_tutorial.transport.feedback import quadrature_weights as old_home
 
     assert old_home is grids.quadrature_weights
     assert bounds.closed_loop_growth_rate is spectrum.closed_loop_growth_rate

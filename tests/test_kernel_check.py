@@ -17,8 +17,8 @@ from nobackstep_tutorial import (
     small_gain_abscissa,
     solve_kernel,
 )
-from nobackstep_tutorial.kernel_check import apply_policy
 from nobackstep_tutorial.learning.pretrained import LearnedOperator
+from nobackstep_tutorial.transport.check import apply_policy
 
 X = np.linspace(0.0, 1.0, 201)
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nobackstep_tutorial import backstepping_control, chebyshev_beta, kernels, solve_kernel
-from nobackstep_tutorial.kernels import series_quotient, series_reciprocal
+from nobackstep_tutorial import backstepping_control, chebyshev_beta, solve_kernel
+from nobackstep_tutorial.transport import kernels
+from nobackstep_tutorial.transport.kernels import series_quotient, series_reciprocal
 
 # (beta, exact kernel) pairs from the Laplace-domain formula k = L^{-1}{B / (B - 1)}
 CLOSED_FORMS = {

@@ -17,7 +17,6 @@ from nobackstep_tutorial import (
     solve_rd_kernel,
     triangle_relative_l2,
 )
-from nobackstep_tutorial.kernel_check import UntrustedKernelWarning
 from nobackstep_tutorial.learning import lambda_to_k as lk
 from nobackstep_tutorial.learning.pod_networks import LambdaPodNet
 from nobackstep_tutorial.learning.pretrained import (
@@ -25,6 +24,7 @@ from nobackstep_tutorial.learning.pretrained import (
     OutOfDistributionWarning,
     save_pretrained,
 )
+from nobackstep_tutorial.transport.check import UntrustedKernelWarning
 
 N = 21
 X = np.linspace(0.0, 1.0, N)

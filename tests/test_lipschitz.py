@@ -15,8 +15,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nobackstep_tutorial import bounds, random_smooth_functions, series_terms, solve_kernel
-from nobackstep_tutorial.lipschitz import (
+from nobackstep_tutorial import random_smooth_functions, series_terms, solve_kernel
+from nobackstep_tutorial.transport import bounds
+from nobackstep_tutorial.transport.lipschitz import (
     difference_terms,
     kernel_ratio,
     random_pair_ratios,

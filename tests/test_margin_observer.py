@@ -9,7 +9,6 @@ from hypothesis import strategies as st
 
 from nobackstep_tutorial import (
     OutletObserver,
-    bounds,
     chebyshev_beta,
     closed_loop_growth_rate,
     simulate,
@@ -17,6 +16,7 @@ from nobackstep_tutorial import (
     stability_margin,
     zero_frequency_margin,
 )
+from nobackstep_tutorial.transport import bounds
 
 X = np.linspace(0, 1, 401)
 

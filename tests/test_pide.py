@@ -8,13 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nobackstep_tutorial import chebyshev_beta, pide_f, solve_kernel, solve_pide_kernel
-from nobackstep_tutorial.pide import (
+from nobackstep_tutorial.pide.kernels import (
     goursat_residual,
     pide_kernel_bounds,
     pide_kernel_gradient,
     richardson_pide_kernel,
 )
-from nobackstep_tutorial.published import pide_kernel_loops
+from nobackstep_tutorial.transport.published import pide_kernel_loops
 
 
 def kernel_on(n: int, method: str = "trapezoid", gammas=(6.0, 5.3), zero_diagonal=False):

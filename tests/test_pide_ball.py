@@ -14,7 +14,7 @@ from nobackstep_tutorial import (
     pide_held_out_functions,
     solve_kernel,
 )
-from nobackstep_tutorial.pide_ball import (
+from nobackstep_tutorial.pide.ball import (
     PIDE_BALL_BOUND,
     PIDE_BALL_COMPONENTS,
     PIDE_G_BOUND,

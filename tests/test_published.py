@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from nobackstep_tutorial import solve_kernel
-from nobackstep_tutorial.published import (
+from nobackstep_tutorial.transport.published import (
     published_control,
     published_grid,
     published_kernel,

@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 
 from nobackstep_tutorial import rd_kernel_dataset, rd_lambda_samples, solve_rd_kernel
-from nobackstep_tutorial.rd_data import HELD_OUT_FAMILIES, TRAINING_FAMILIES, rd_relative_l2
+from nobackstep_tutorial.reaction_diffusion.data import (
+    HELD_OUT_FAMILIES,
+    TRAINING_FAMILIES,
+    rd_relative_l2,
+)
 
 FAMILIES = (*TRAINING_FAMILIES, *HELD_OUT_FAMILIES, "training", "held-out")
 

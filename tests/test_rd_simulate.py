@@ -20,7 +20,7 @@ from nobackstep_tutorial import (
     simulate_rd,
     solve_rd_kernel,
 )
-from nobackstep_tutorial.rd_stability import TARGET_RATE, rd_guaranteed_rate
+from nobackstep_tutorial.reaction_diffusion.stability import TARGET_RATE, rd_guaranteed_rate
 
 PI2 = np.pi**2
 

@@ -18,7 +18,7 @@ from nobackstep_tutorial import (
     solve_rd_kernel,
     triangle_relative_l2,
 )
-from nobackstep_tutorial.reaction_diffusion import control_gain
+from nobackstep_tutorial.reaction_diffusion.kernels import control_gain
 
 
 def oscillating(x: np.ndarray) -> np.ndarray:

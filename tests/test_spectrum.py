@@ -17,7 +17,7 @@ from nobackstep_tutorial import (
     small_gain_abscissa,
     solve_kernel,
 )
-from nobackstep_tutorial.spectrum import CharacteristicFunction, count_roots
+from nobackstep_tutorial.transport.spectrum import CharacteristicFunction, count_roots
 
 X = np.linspace(0, 1, 401)
 

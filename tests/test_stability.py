@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 from nobackstep_tutorial import (
     Certificate,
     best_lyapunov_weight,
-    bounds,
     certificate,
     certified_feedback,
     certify,
@@ -27,6 +26,7 @@ from nobackstep_tutorial import (
     target_state,
 )
 from nobackstep_tutorial.grids import convolve
+from nobackstep_tutorial.transport import bounds
 
 X = np.linspace(0, 1, 401)
 BETA = chebyshev_beta(X, 3.0)

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nobackstep_tutorial import chebyshev_beta, random_smooth_functions, solve_kernel
-from nobackstep_tutorial.torch_kernels import (
+from nobackstep_tutorial.transport.torch_kernels import (
     TORCH_METHODS,
     solve_kernel_torch,
     toeplitz_lower,

@@ -7,17 +7,22 @@ use, so ``import nobackstep_tutorial`` and the NumPy parts of the package load w
 
 Where things live, and where a new one goes:
 
-* **The numerics** are flat, small, torch-free modules at the top level: grids and
-  quadrature (``grids``), plant families and random functions for data sets (``plants``),
-  one kernel solver per plant class (``kernels``, ``pide``), simulators (``simulate``,
-  ``pide_simulate``), the paper's theory and certificates (``bounds``, ``spectrum``,
-  ``stability``, ``margin``), the feedback law (``feedback``), figures (``plotting``). A
-  **new plant family** goes into ``plants`` (its coefficients), with its kernel solver and
-  simulator in a module of their own when its PDE is new. These modules never import torch
-  or ``nobackstep_tutorial.learning``.
+* **The numerics**, in one folder per plant class, each module named for what it holds and
+  torch-free but for the differentiable solver and the Lipschitz search of ``transport``:
+  :mod:`~nobackstep_tutorial.transport` (the paper's plant: kernel solvers, simulator,
+  bounds, certificates, feedback law, observer, the ball of plants),
+  :mod:`~nobackstep_tutorial.pide` (Chapter 6), :mod:`~nobackstep_tutorial.reaction_diffusion`
+  (Chapter 8) and :mod:`~nobackstep_tutorial.adaptive` (Chapter 7). What all of them use stays
+  at the top: grids and quadrature (``grids``), argument checks (``validation``), the
+  solvers' estimates of their own error (``resolution``), plant families and random
+  functions (``plants``), progress bars (``progress``), shipped files (``resources``),
+  atomic writes and bounded reads (``files``), figures (``plotting``). A **new plant class** is a new folder beside them
+  (``kernels``, ``simulate``, ``check``, ...) plus one learned map; a new family of an
+  existing plant goes into ``plants``. These modules never import
+  ``nobackstep_tutorial.learning``.
 * **The learning wing**, :mod:`nobackstep_tutorial.learning`, in three layers: the shared
-  core (``networks``, ``fit``: the one training loop, ``metrics``, ``pretrained``: the
-  registry, saving, loading and the checked call), the architectures (one module each:
+  core (``networks``, ``fit``: the one training loop, ``metrics``, ``pretrained``: saving,
+  loading and the checked call), the architectures (one module each:
   ``kernel_deeponet``, ``pod_networks``, ``feedback_networks``) and the learned maps (one
   module each, named after the map: ``beta_to_k``, ``feedback_law``, ``f_to_k``). A **new
   architecture** is a module in ``learning`` whose class is decorated with
@@ -34,10 +39,43 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .adaptive import AdaptiveTrajectory, simulate_adaptive
-from .adaptive_laws import project_to_ball
-from .ball import PlantSample, ball_functions, held_out_functions
-from .bounds import (
+from .adaptive.laws import project_to_ball
+from .adaptive.loop import AdaptiveTrajectory, simulate_adaptive
+from .pide.ball import PidePlantSample, pide_ball_functions, pide_held_out_functions
+from .pide.check import pide_kernel_residual, pide_relative_residual
+from .pide.coarse import coarse_pide_kernel
+from .pide.kernels import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
+from .pide.simulate import pide_kernel_controller, simulate_pide
+from .plants import chebyshev_beta, pide_f, random_smooth_functions
+from .reaction_diffusion.data import RdKernelData, rd_kernel_dataset, rd_lambda_samples
+from .reaction_diffusion.kernels import (
+    RdResidual,
+    rd_coarse_remainder,
+    rd_inverse_transform,
+    rd_kernel_bound,
+    rd_kernel_constant,
+    rd_kernel_first_term,
+    rd_kernel_residual,
+    rd_transform,
+    solve_rd_kernel,
+)
+from .reaction_diffusion.observer import (
+    RdCollocatedObserver,
+    RdObserver,
+    rd_observer_gain,
+    rd_observer_kernel,
+)
+from .reaction_diffusion.simulate import rd_kernel_controller, simulate_rd
+from .reaction_diffusion.stability import (
+    RdCertificate,
+    RdCheck,
+    rd_certificate,
+    rd_certify,
+    rd_closed_loop_rate,
+    rd_epsilon_star,
+)
+from .transport.ball import PlantSample, ball_functions, held_out_functions
+from .transport.bounds import (
     attraction_radius,
     closed_loop_growth_rate,
     decay_rate,
@@ -53,42 +91,14 @@ from .bounds import (
     residual_bound,
     sharp_epsilon,
 )
-from .feedback import feedback_law
-from .kernel_check import KernelCheck, UntrustedKernelWarning, check_kernels
-from .kernels import backstepping_control, series_terms, solve_kernel
-from .margin import StabilityMargin, stability_margin, zero_frequency_margin
-from .observer import OutletObserver
-from .pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
-from .pide_ball import PidePlantSample, pide_ball_functions, pide_held_out_functions
-from .pide_check import pide_kernel_residual, pide_relative_residual
-from .pide_coarse import coarse_pide_kernel
-from .pide_simulate import pide_kernel_controller, simulate_pide
-from .plants import chebyshev_beta, pide_f, random_smooth_functions
-from .rd_data import RdKernelData, rd_kernel_dataset, rd_lambda_samples
-from .rd_observer import RdCollocatedObserver, RdObserver, rd_observer_gain, rd_observer_kernel
-from .rd_simulate import rd_kernel_controller, simulate_rd
-from .rd_stability import (
-    RdCertificate,
-    RdCheck,
-    rd_certificate,
-    rd_certify,
-    rd_closed_loop_rate,
-    rd_epsilon_star,
-)
-from .reaction_diffusion import (
-    RdResidual,
-    rd_coarse_remainder,
-    rd_inverse_transform,
-    rd_kernel_bound,
-    rd_kernel_constant,
-    rd_kernel_first_term,
-    rd_kernel_residual,
-    rd_transform,
-    solve_rd_kernel,
-)
-from .simulate import Trajectory, kernel_controller, simulate
-from .spectrum import Spectrum, closed_loop_spectrum, small_gain_abscissa
-from .stability import (
+from .transport.check import KernelCheck, UntrustedKernelWarning, check_kernels
+from .transport.feedback import feedback_law
+from .transport.kernels import backstepping_control, series_terms, solve_kernel
+from .transport.margin import StabilityMargin, stability_margin, zero_frequency_margin
+from .transport.observer import OutletObserver
+from .transport.simulate import Trajectory, kernel_controller, simulate
+from .transport.spectrum import Spectrum, closed_loop_spectrum, small_gain_abscissa
+from .transport.stability import (
     Certificate,
     CertifiedFeedback,
     best_lyapunov_weight,

@@ -151,7 +151,8 @@ def quadrature_weights(x: ArrayLike, rule: QuadratureRule = "trapezoid") -> Floa
     x : array_like, shape (n,)
         Uniform grid on [0, 1].
     rule : {"trapezoid", "simpson"}
-        ``"trapezoid"`` (second order; the rule of :func:`nobackstep_tutorial.simulate`'s
+        ``"trapezoid"`` (second order; the rule of
+        :func:`~nobackstep_tutorial.transport.simulate.simulate`'s
         exact feedback, and the one the closed loop needs, see Chapter 5) or ``"simpson"``
         (fourth order, ``h/3 * (1, 4, 2, ..., 4, 1)``; needs an odd number of points).
 

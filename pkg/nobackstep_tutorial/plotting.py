@@ -16,9 +16,9 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
 from .grids import FloatArray, check_grid
-from .kernels import solve_kernel
 from .plants import PAPER_AMPLITUDE, chebyshev_beta
-from .simulate import Trajectory
+from .transport.kernels import solve_kernel
+from .transport.simulate import Trajectory
 
 STYLE = files("nobackstep_tutorial") / "nobackstep.mplstyle"
 

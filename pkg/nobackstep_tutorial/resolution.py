@@ -11,7 +11,7 @@ from noise.
 
 :func:`warn_if_unresolved` turns the estimate into the package's
 :class:`~nobackstep_tutorial.validation.UnderResolvedWarning`, worded as
-:func:`~nobackstep_tutorial.kernels.solve_kernel` words it for the 1-D kernel.
+:func:`~nobackstep_tutorial.transport.kernels.solve_kernel` words it for the 1-D kernel.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from ..grids import FloatArray
-from ..pide import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
+from ..pide.kernels import pide_kernel_gradient, richardson_pide_kernel, solve_pide_kernel
 from ..plants import pide_f
 from .fit import TrainingHistory, progress_bar, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
@@ -86,7 +86,7 @@ def accurate_pide_kernels(
 ) -> FloatArray:
     """Extrapolated kernels of ``f = beta1(x) beta2(y)`` on ``np.linspace(0, 1, n)``.
 
-    Romberg extrapolation (:func:`~nobackstep_tutorial.pide.richardson_pide_kernel`) of the
+    Romberg extrapolation (:func:`~nobackstep_tutorial.pide.kernels.richardson_pide_kernel`) of the
     trapezoid solver on ``levels`` grids, ``n``, ``2n - 1``, ``4n - 3``, ..., with ``f``
     evaluated exactly on each: order ``2 levels``. Computed in chunks of ``chunk`` kernels to
     bound the memory, with a progress bar over the chunks (``progress``, see

@@ -2,11 +2,11 @@
 
 ``python -m nobackstep_tutorial.train f_to_k`` trains it (the paper-family fit of
 :mod:`~nobackstep_tutorial.learning.f_to_k` is ``f_to_k_paper``). The data are the
-training mixture of :func:`~nobackstep_tutorial.pide_ball.pide_ball_functions` (the paper's
+training mixture of :func:`~nobackstep_tutorial.pide.ball.pide_ball_functions` (the paper's
 family of either sign, random products, sums of products and smooth random functions on the
 triangle, half of them with a random ``g``), with fourth-order labels (Romberg extrapolation
 of the trapezoid solver on 101 and 201 points,
-:func:`~nobackstep_tutorial.pide_ball.pide_kernel_labels`). ``DESIGNS`` lists the two
+:func:`~nobackstep_tutorial.pide.ball.pide_kernel_labels`). ``DESIGNS`` lists the two
 networks that Chapter 6 compares (``benchmarks/compare_pide_ball.py``), both
 :class:`~nobackstep_tutorial.learning.pide_correction_networks.PideCorrectionNet`: the
 correction of a coarse solve (shipped) and a plain POD network on the same inputs. Both are
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from ..grids import FloatArray
-from ..pide_ball import PIDE_BALL_BOUND, PIDE_G_BOUND, pide_ball_functions, pide_kernel_labels
+from ..pide.ball import PIDE_BALL_BOUND, PIDE_G_BOUND, pide_ball_functions, pide_kernel_labels
 from .fit import TrainingHistory, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pide_correction_networks import PideCorrectionNet

@@ -6,7 +6,7 @@ A composition ``U = (k_hat * u)(1)``
 ``Omega_hat`` in place of the quadrature) is only as good as its kernel, and its kernel can
 be checked without any exact kernel, exactly as a kernel operator checks its own answers:
 with the residual of the kernel equation
-(:func:`~nobackstep_tutorial.kernel_check.check_kernels`). The check runs on the grid of the
+(:func:`~nobackstep_tutorial.transport.check.check_kernels`). The check runs on the grid of the
 kernel network, on the plant as that network sees it (``beta`` interpolated there), so a
 composed law inherits its kernel operator's check: the same residual, the same error
 estimate, the same tolerance. Only the distinct plants of a batch are checked (a batch of
@@ -24,9 +24,9 @@ from collections import OrderedDict
 import numpy as np
 import torch
 
-from ..feedback import feedback_law
 from ..grids import FloatArray
-from ..kernel_check import apply_policy, check_kernels
+from ..transport.check import apply_policy, check_kernels
+from ..transport.feedback import feedback_law
 from .feedback_networks import KernelQuadratureFeedback
 
 
@@ -57,9 +57,9 @@ def review_composed_law(
         Largest estimated relative L2 error of a kernel.
     policy : {"warn", "fallback", "raise"}
         For the pairs whose plant's kernel fails the check: warn with
-        :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`; replace their
+        :class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning`; replace their
         controls by the exact law's (the fourth-order solver's kernel and the trapezoid
-        rule, :func:`~nobackstep_tutorial.feedback.feedback_law`) and warn; or raise.
+        rule, :func:`~nobackstep_tutorial.transport.feedback.feedback_law`) and warn; or raise.
 
     Returns
     -------

@@ -2,7 +2,7 @@
 
 A data set pairs plants ``beta`` (the paper's Chebyshev family, ``gamma ~ U(2, 6)``) with
 states ``u`` and labels ``U = (K(beta) * u)(1)`` from
-:func:`~nobackstep_tutorial.feedback.feedback_law`. Three recipes for the states, each 100
+:func:`~nobackstep_tutorial.transport.feedback.feedback_law`. Three recipes for the states, each 100
 plants times 500 states by default:
 
 ``"paper"``
@@ -35,9 +35,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..grids import FloatArray, check_grid, quadrature_weights
-from ..kernels import solve_kernel
 from ..plants import chebyshev_beta, random_smooth_functions
-from ..simulate import kernel_controller, simulate
+from ..transport.kernels import solve_kernel
+from ..transport.simulate import kernel_controller, simulate
 from .fit import progress_bar
 
 RECIPES: tuple[str, ...] = ("paper", "smooth", "closed-loop", "trajectories")

@@ -6,10 +6,10 @@ come from. Three functions fill it, each from a seed alone:
 * :func:`kernel_dataset`: the paper's family ``A cos(gamma arccos x)``, ``gamma ~ U(2, 10)``
   (the data set records ``gamma`` and ``A``);
 * :func:`ball_dataset`: the mixture that covers the ball ``||beta||_inf <= B``
-  (:func:`~nobackstep_tutorial.ball.ball_functions`; the data set records each sample's
+  (:func:`~nobackstep_tutorial.transport.ball.ball_functions`; the data set records each sample's
   component and sup norm);
 * :func:`held_out_dataset`: a family the mixture never draws
-  (:func:`~nobackstep_tutorial.ball.held_out_functions`).
+  (:func:`~nobackstep_tutorial.transport.ball.held_out_functions`).
 
 The labels come from the fourth-order solver (``solve_kernel(..., "richardson")``). A
 thousand of them take about a second, so data sets are regenerated from their seeds rather
@@ -24,16 +24,16 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from ..ball import (
+from ..grids import FloatArray, check_grid
+from ..plants import PAPER_AMPLITUDE, chebyshev_beta
+from ..transport.ball import (
     BALL_BOUND,
     HELD_OUT_FAMILIES,
     ball_functions,
     held_out_functions,
     label_refinement_error,
 )
-from ..grids import FloatArray, check_grid
-from ..kernels import KernelMethod, solve_kernel
-from ..plants import PAPER_AMPLITUDE, chebyshev_beta
+from ..transport.kernels import KernelMethod, solve_kernel
 from .metrics import relative_l2
 
 PAPER_GAMMA_RANGE: tuple[float, float] = (2.0, 10.0)
@@ -174,7 +174,7 @@ def ball_dataset(
 ) -> KernelDataset:
     """Plants that cover the ball ``||beta||_inf <= bound``, with their kernels.
 
-    The plants are :func:`~nobackstep_tutorial.ball.ball_functions` (the paper's family at
+    The plants are :func:`~nobackstep_tutorial.transport.ball.ball_functions` (the paper's family at
     full amplitude and both signs, Gaussian-process-like series, random Chebyshev series, of
     every size from zero to ``bound``); the data set records each one's ``family`` (its
     component) and ``sup_norm``.
@@ -191,7 +191,7 @@ def ball_dataset(
         Seed of the draws (the same plants on any grid).
     components : dict, optional
         Weights of the mixture's components (default
-        :data:`~nobackstep_tutorial.ball.BALL_COMPONENTS`).
+        :data:`~nobackstep_tutorial.transport.ball.BALL_COMPONENTS`).
     method : str
         Kernel solver (default the fourth-order ``"richardson"``).
 
@@ -203,7 +203,7 @@ def ball_dataset(
     ------
     ValueError
         For fewer than one sample, or bad arguments of
-        :func:`~nobackstep_tutorial.ball.ball_functions`.
+        :func:`~nobackstep_tutorial.transport.ball.ball_functions`.
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples must be a positive integer, got {samples!r}")
@@ -231,7 +231,8 @@ def held_out_dataset(
     Parameters
     ----------
     family : str
-        A key of :data:`~nobackstep_tutorial.ball.HELD_OUT_FAMILIES` (``"published"`` is the
+        A key of :data:`~nobackstep_tutorial.transport.ball.HELD_OUT_FAMILIES` (``"published"`` is
+        the
         published code's default ``5 cos(gamma arccos x)``).
     samples : int
         Number of pairs (positive).
@@ -271,7 +272,8 @@ def label_error(dataset: KernelDataset, refine: int = 4) -> FloatArray:
     times finer and reads it back on the data set's grid: a label error measured by grid
     refinement, whichever solver made the labels (Chapter 1 compares them). It needs the
     plants on the finer grid, so it applies to the paper's family (``gamma`` recorded); for
-    the ball's plants use :func:`~nobackstep_tutorial.ball.label_refinement_error` with their
+    the ball's plants use :func:`~nobackstep_tutorial.transport.ball.label_refinement_error` with
+    their
     generator.
 
     Parameters
@@ -293,7 +295,8 @@ def label_error(dataset: KernelDataset, refine: int = 4) -> FloatArray:
     if dataset.gamma is None or dataset.amplitude is None:
         raise ValueError(
             "label_error needs the paper's family (gamma and amplitude recorded); for other "
-            "plants use nobackstep_tutorial.ball.label_refinement_error with their generator"
+            "plants use nobackstep_tutorial.transport.ball.label_refinement_error with their "
+            "generator"
         )
     n = dataset.x.size
     fine = np.linspace(0.0, 1.0, refine * (n - 1) + 1)
@@ -303,7 +306,8 @@ def label_error(dataset: KernelDataset, refine: int = 4) -> FloatArray:
 
 
 def ball_label_error(samples: int, *, n: int = 1001, seed: int = 0, refine: int = 4) -> FloatArray:
-    """:func:`~nobackstep_tutorial.ball.label_refinement_error` of ``ball_dataset(samples, ...)``.
+    """:func:`~nobackstep_tutorial.transport.ball.label_refinement_error` of
+    ``ball_dataset(samples, ...)``.
 
     The plants of ``ball_dataset(samples, n=n, seed=seed)`` are solved again on a grid
     ``refine`` times finer (the generator draws the same plants on any grid); a few hundred

@@ -2,7 +2,8 @@
 
 The follow-up paper (Krstic, Bhan and Shi, Automatica 2024) learns the map from the reaction
 coefficient ``lam`` of ``u_t = u_xx + lam(x) u`` to the backstepping kernel ``k(x, y)``. Here
-the data are :func:`~nobackstep_tutorial.rd_data.rd_kernel_dataset` on 101 points (the
+the data are :func:`~nobackstep_tutorial.reaction_diffusion.data.rd_kernel_dataset` on 101 points
+(the
 training mixture of constants, Chebyshev oscillations and smooth random series, ``sup |lam|
 <= 25``; fourth-order labels whose error is measured by grid refinement), and the network is
 :class:`~nobackstep_tutorial.learning.pod_networks.LambdaPodNet`: an MLP branch on ``lam``'s
@@ -11,7 +12,7 @@ sensor values and a POD trunk. ``DESIGNS`` lists the candidates Chapter 8 compar
 the POD basis fitted to the scaled remainder ``(k - k0) / r^2`` (``k0`` the first successive
 approximation, linear in ``lam``, exact on both edges of the triangle; ``r`` the sup norm over
 the bound), and the same network correcting a coarse box-scheme solve on 21 or on 11 points
-(:func:`~nobackstep_tutorial.reaction_diffusion.rd_coarse_remainder`), fitted to
+(:func:`~nobackstep_tutorial.reaction_diffusion.kernels.rd_coarse_remainder`), fitted to
 ``(k - k0 - G) / r^2``. The first meets 1e-2 on the training mixture but not on the held-out
 families (bumps, Fourier series, ramps), whose shapes lie outside the training span; the
 coarse solve does not depend on a training distribution, so its corrections hold there too.
@@ -22,8 +23,8 @@ a branch on 20 principal coordinates of the shape, are no longer compared.)
 :func:`check_rd_kernels` is the operator's run-time check, called by
 :meth:`~nobackstep_tutorial.learning.pretrained.LearnedOperator.review`: the residual-based
 stability certificate of every answer (batched:
-:func:`~nobackstep_tutorial.rd_stability.rd_certify`), a
-:class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` for those it
+:func:`~nobackstep_tutorial.reaction_diffusion.stability.rd_certify`), a
+:class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning` for those it
 does not certify, and, with ``policy="fallback"``, the solver's kernel in their place.
 """
 
@@ -40,10 +41,10 @@ import torch
 from torch import nn
 
 from ..grids import FloatArray
-from ..kernel_check import POLICIES, apply_policy
-from ..rd_data import RD_BOUND, RdKernelData, rd_kernel_dataset
-from ..rd_stability import rd_certify
-from ..reaction_diffusion import solve_rd_kernel
+from ..reaction_diffusion.data import RD_BOUND, RdKernelData, rd_kernel_dataset
+from ..reaction_diffusion.kernels import solve_rd_kernel
+from ..reaction_diffusion.stability import rd_certify
+from ..transport.check import POLICIES, apply_policy
 from .fit import TrainingHistory, train_cosine_lbfgs
 from .metrics import triangle_relative_l2
 from .pod_networks import LambdaPodNet
@@ -236,15 +237,17 @@ def check_rd_kernels(
     kernel on the operator's own grid (second order, about ``1e-4`` off inside the ball, at
     a few per cent of the network's cost), reported above :data:`RD_CHECK_TOLERANCE`. The
     certificate: every kernel ``kernels[b]`` is certified for its ``lam[b]`` by
-    :func:`~nobackstep_tutorial.rd_stability.rd_certify`, which takes the decision of
-    :func:`~nobackstep_tutorial.rd_stability.rd_certificate` (residual-based: it needs no
+    :func:`~nobackstep_tutorial.reaction_diffusion.stability.rd_certify`, which takes the decision
+    of
+    :func:`~nobackstep_tutorial.reaction_diffusion.stability.rd_certificate` (residual-based: it
+    needs no
     exact kernel) batched, and with a Frobenius bound in place of an eigenvalue problem
     wherever that bound suffices; a kernel is reported when it loses the certificate that
     the solver's kernel has (where both fail, the certificate is too conservative to judge).
     For the kernels reported a
-    :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` names how many, the
+    :class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning` names how many, the
     worst error and its certificate; with ``policy="fallback"`` their kernels are replaced by
-    :func:`~nobackstep_tutorial.reaction_diffusion.solve_rd_kernel`'s; with
+    :func:`~nobackstep_tutorial.reaction_diffusion.kernels.solve_rd_kernel`'s; with
     ``policy="raise"`` a ``ValueError`` carries the same message.
 
     Returns

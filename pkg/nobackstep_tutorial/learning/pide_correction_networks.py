@@ -6,7 +6,7 @@ The whole-ball operator ``(g, f) -> k`` of Chapter 6 (architecture
 
     k_hat = G(g, f) + c r_hat(g, f),
 
-where ``G`` is the cheap guess of :func:`~nobackstep_tutorial.pide_coarse.coarse_pide_kernel`
+where ``G`` is the cheap guess of :func:`~nobackstep_tutorial.pide.coarse.coarse_pide_kernel`
 (Romberg extrapolation of trapezoid solves on every fourth and every second point,
 interpolated to the full triangle) and ``r_hat`` is a POD network: an MLP reads the plant's
 *shape* (``f / s`` and ``g / s`` at the coarse points, ``s = max(sup_T |f|, sup |g|)``), the
@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from ..pide_coarse import (
+from ..pide.coarse import (
     COARSE_LEVELS,
     COARSE_STRIDE,
     INTERPOLATION_DEGREE,
@@ -64,7 +64,7 @@ class PideCorrectionNet(PodDecoder):
         Degree of the guess's interpolation.
     levels : int
         Levels of the coarse solve (2: Romberg on the coarse grid and the one twice as
-        fine, see :func:`~nobackstep_tutorial.pide_coarse.coarse_pide_solution`).
+        fine, see :func:`~nobackstep_tutorial.pide.coarse.coarse_pide_solution`).
 
     scale : {"size", "indicator"}
         What multiplies the learned correction: ``"size"``, ``s``; ``"indicator"``, the

@@ -5,11 +5,11 @@
 ``f_to_k_paper``). Called as
 ``op(f)`` or ``op(f, g)``, it evaluates the network and then, by default, the residual of the
 kernel equations at the network's answer on every second grid point
-(:func:`~nobackstep_tutorial.pide_check.pide_relative_residual`: one triangular matrix
+(:func:`~nobackstep_tutorial.pide.check.pide_relative_residual`: one triangular matrix
 product per kernel, no solve). The residual estimates the relative error of the answer;
 where it exceeds :attr:`PideKernelOperator.residual_tolerance` the answer is not
 trustworthy, and the operator warns
-(:class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`, the warning of the 1-D
+(:class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning`, the warning of the 1-D
 kernel operators too), also replaces those kernels by the solver's (``policy="fallback"``),
 or raises (``policy="raise"``). ``check=False`` skips the check, for callers who verify the
 answers themselves.
@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike
 
-from ..kernel_check import POLICIES, UntrustedKernelWarning, apply_policy
-from ..pide import solve_pide_kernel
-from ..pide_check import pide_relative_residual
+from ..pide.check import pide_relative_residual
+from ..pide.kernels import solve_pide_kernel
+from ..transport.check import POLICIES, UntrustedKernelWarning, apply_policy
 from ..validation import warn
 from .pretrained import LearnedOperator
 
@@ -62,8 +62,9 @@ class PideKernelOperator(LearnedOperator):
     policy : {"warn", "fallback", "raise"}
         What to do with a kernel whose relative residual exceeds
         :attr:`PideKernelOperator.residual_tolerance`: emit
-        :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` with the residual
-        (``"warn"``), also return :func:`~nobackstep_tutorial.pide.solve_pide_kernel`'s kernel
+        :class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning` with the residual
+        (``"warn"``), also return :func:`~nobackstep_tutorial.pide.kernels.solve_pide_kernel`'s
+        kernel
         in its place (``"fallback"``, which the warning says), or raise ``ValueError``
         (``"raise"``).
 

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..reaction_diffusion import rd_coarse_remainder
+from ..reaction_diffusion.kernels import rd_coarse_remainder
 from .networks import MLP, saveable
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -296,10 +296,10 @@ def first_term_matrix(n: int) -> np.ndarray:
     """The linear map ``lam -> -1/2 integral_0^{s h / 2} lam``, ``s = 0 .. 2n - 2`` (2n-1, n).
 
     The antiderivative of the cubic spline of ``lam`` at the half levels, as in
-    :func:`~nobackstep_tutorial.reaction_diffusion.rd_kernel_first_term`: the spline is
+    :func:`~nobackstep_tutorial.reaction_diffusion.kernels.rd_kernel_first_term`: the spline is
     linear in its data, so its columns are the levels of the unit vectors.
     """
-    from ..reaction_diffusion import _level_data
+    from ..reaction_diffusion.kernels import _level_data
 
     grid = np.linspace(0.0, 1.0, n)
     _, levels = _level_data(np.eye(n), grid)
@@ -316,7 +316,8 @@ class LambdaPodNet(PodDecoder):
         k_hat = k0(lam) + r^2 (mean + sum_m c_m(s, r) phi_m),
 
     ``k0`` the first successive approximation
-    (:func:`~nobackstep_tutorial.reaction_diffusion.rd_kernel_first_term`, linear in ``lam``,
+    (:func:`~nobackstep_tutorial.reaction_diffusion.kernels.rd_kernel_first_term`, linear in
+    ``lam``,
     computed here by a fixed linear map). The rest of the kernel, ``k - k0``, is of order
     ``r^2``, and it vanishes on both edges of the triangle; the POD basis ``phi`` (the trunk)
     is fitted to the training remainders ``(k - k0) / r^2`` with their edge values set to
@@ -331,7 +332,7 @@ class LambdaPodNet(PodDecoder):
         k_hat = k0(lam) + G(lam) + r^2 (mean + sum_m c_m(s, r) phi_m),
 
     ``G`` the box scheme's remainder on every ``guess_stride``-th grid point, interpolated
-    (:func:`~nobackstep_tutorial.reaction_diffusion.rd_coarse_remainder`, zero on both
+    (:func:`~nobackstep_tutorial.reaction_diffusion.kernels.rd_coarse_remainder`, zero on both
     edges), and the basis fitted to ``(k - k0 - G) / r^2``: the network learns only what the
     coarse solve misses, ``O(H^2 r^2)``.
 

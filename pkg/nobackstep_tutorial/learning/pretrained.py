@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 from .. import resources
 from ..files import check_output_folder, folder_lock, read_bounded, write_atomically
 from ..grids import FloatArray, check_grid
-from ..kernel_check import (
+from ..transport.check import (
     DEFAULT_TOLERANCE,
     POLICIES,
     KernelCheck,
@@ -40,7 +40,7 @@ from ..kernel_check import (
     apply_policy,
     check_kernels,
 )
-from ..kernels import solve_kernel
+from ..transport.kernels import solve_kernel
 from ..validation import as_real_array, warn
 from .bilinear_feedback import BilinearDeepONet, KernelOmegaFeedback
 from .correction_networks import CoarseCorrectionONet, coarse_remainder
@@ -215,7 +215,7 @@ class LearnedOperator:
     A call runs in three steps: ``_prepare`` checks each input, :meth:`evaluate` runs the
     network, :meth:`review` looks at the answer before it is returned. For a kernel operator
     that includes a run-time check of every answer against the kernel equation, which warns
-    with :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning` when an answer
+    with :class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning` when an answer
     is not trustworthy (``op(beta, check=False)`` skips it, ``op(beta, policy="fallback")``
     returns the solver's kernel for the flagged plants); a composed feedback law checks the
     kernels behind its controls the same way.
@@ -309,7 +309,7 @@ class LearnedOperator:
             themselves. Other kinds have no check yet.
         policy : {"warn", "fallback", "raise"}
             What to do with answers that fail the check: warn
-            (:class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`), replace
+            (:class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning`), replace
             them by the solver's kernel and warn, or raise ``ValueError``.
         """
         if not isinstance(check, bool | np.bool_):
@@ -375,7 +375,7 @@ class LearnedOperator:
 
     def _solver_instead(self, lam: np.ndarray, error: ValueError, policy: str) -> np.ndarray:
         """The solver's kernels where the network's own coarse guess cannot be computed."""
-        from ..reaction_diffusion import solve_rd_kernel
+        from ..reaction_diffusion.kernels import solve_rd_kernel
 
         message = f"{self.name} cannot answer for this lam: its coarse guess failed ({error})"
         if policy != "fallback":
@@ -394,7 +394,7 @@ class LearnedOperator:
     @property
     def check_tolerance(self) -> float:
         """Largest estimated relative error a kernel answer may have (``metadata``, else
-        :data:`~nobackstep_tutorial.kernel_check.DEFAULT_TOLERANCE`)."""
+        :data:`~nobackstep_tutorial.transport.check.DEFAULT_TOLERANCE`)."""
         return float(self.metadata.get("check_tolerance") or DEFAULT_TOLERANCE)
 
     def evaluate(self, inputs: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -415,11 +415,11 @@ class LearnedOperator:
 
         Every kind refuses an answer that is not finite. A kernel operator then checks each
         answer against the kernel equation
-        (:func:`~nobackstep_tutorial.kernel_check.check_kernels`: the residual
+        (:func:`~nobackstep_tutorial.transport.check.check_kernels`: the residual
         ``delta = k_hat + beta - beta * k_hat``, its L1 norm ``rho`` and the error estimate
         ``eta``). Answers with ``rho >= 1`` or ``eta`` above ``check_tolerance`` are
         flagged: ``policy="warn"`` warns with
-        :class:`~nobackstep_tutorial.kernel_check.UntrustedKernelWarning`, stating the
+        :class:`~nobackstep_tutorial.transport.check.UntrustedKernelWarning`, stating the
         measured residual and what it means for stability; ``"fallback"`` also replaces them
         by the fourth-order solver's kernel (and says so); ``"raise"`` raises.
         A reaction-diffusion kernel operator (``"rd-kernel"``) estimates each kernel's error
