@@ -16,9 +16,9 @@ Where things live, and where a new one goes:
   at the top: grids and quadrature (``grids``), argument checks (``validation``), the
   solvers' estimates of their own error (``resolution``), plant families and random
   functions (``plants``), progress bars (``progress``), shipped files (``resources``),
-  atomic writes and bounded reads (``files``), figures (``plotting``). A **new plant class** is a new folder beside them
-  (``kernels``, ``simulate``, ``check``, ...) plus one learned map; a new family of an
-  existing plant goes into ``plants``. These modules never import
+  atomic writes and bounded reads (``files``), figures (``plotting``). A **new plant class**
+  is a new folder beside them (``kernels``, ``simulate``, ``check``, ...) plus one learned
+  map; a new family of an existing plant goes into ``plants``. These modules never import
   ``nobackstep_tutorial.learning``.
 * **The learning wing**, :mod:`nobackstep_tutorial.learning`, in three layers: the shared
   core (``networks``, ``fit``: the one training loop, ``metrics``, ``pretrained``: saving,
