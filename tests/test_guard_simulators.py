@@ -182,3 +182,26 @@ def test_any_controller_answer_gives_a_run_or_a_named_error(value, which) -> Non
         # accepted: a finite real number, or a list holding exactly one
         assert not isinstance(value, str | complex | bool) and value is not None
         assert np.size(value) == 1 and np.isfinite(np.asarray(value, dtype=float)).all()
+
+
+@pytest.mark.parametrize(
+    ("options", "name"),
+    [
+        ({"initial_measurement": float("nan")}, "initial_measurement"),
+        ({"initial_measurement": "1.0"}, "initial_measurement"),
+        ({"startup": float("inf")}, "startup"),
+        ({"startup": 2.5}, "startup"),
+        ({"startup": -1}, "startup"),
+    ],
+)
+def test_the_observers_refuse_bad_start_values_by_name(options: dict, name: str) -> None:
+    kernel = nb.solve_rd_kernel(np.full(21, 5.0), X)
+    for observer in (nb.RdObserver, nb.RdCollocatedObserver):
+        with pytest.raises(ValueError, match=name):
+            observer(np.full(21, 5.0), X, kernel, **options)
+
+
+def test_the_observers_accept_a_finite_start() -> None:
+    kernel = nb.solve_rd_kernel(np.full(21, 5.0), X)
+    for observer in (nb.RdObserver, nb.RdCollocatedObserver):
+        observer(np.full(21, 5.0), X, kernel, initial_measurement=0.5, startup=3.0)

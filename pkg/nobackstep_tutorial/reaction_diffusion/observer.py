@@ -45,6 +45,7 @@ from scipy.linalg import lu_factor, lu_solve
 
 from ..grids import FloatArray, check_grid, check_values
 from ..pide.kernels import check_triangle
+from ..validation import real_number
 from .kernels import MIN_POINTS, check_lambda, solve_rd_kernel
 from .simulate import DEFAULT_STEPS_PER_CELL, STARTUP_STEPS, rd_feedback_row
 
@@ -157,9 +158,12 @@ class RdObserver:
         step = h / DEFAULT_STEPS_PER_CELL if dt is None else float(dt)
         if not (math.isfinite(step) and step > 0):
             raise ValueError(f"dt must be positive and finite, got {dt}")
-        if isinstance(startup, bool) or int(startup) != startup or startup < 0:
+        count = real_number(startup, "startup", nonnegative=True)
+        if isinstance(startup, bool) or count != int(count):
             raise ValueError(f"startup must be a non-negative integer, got {startup!r}")
-        self.h, self.dt, self.startup = h, step, int(startup)
+        if initial_measurement is not None:
+            initial_measurement = real_number(initial_measurement, "initial_measurement")
+        self.h, self.dt, self.startup = h, step, int(count)
         self.gain = (
             self._default_gain(values, grid, kernel)
             if gain is None
