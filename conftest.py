@@ -92,7 +92,7 @@ def write_executed(stem: str, notebook, failed: list[str]) -> None:
 def failed_chapters() -> dict[str, list[str]]:
     """The chapters of this session that failed under nbval: page name -> failed cells."""
     return {
-        f"book/{marker.stem}": marker.read_text(encoding="utf-8").split()
+        f"book/{marker.stem}": marker.read_text(encoding="utf-8").splitlines()
         for marker in EXECUTED.glob("*.failed")
     }
 
