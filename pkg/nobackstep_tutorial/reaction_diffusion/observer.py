@@ -217,14 +217,18 @@ class RdObserver:
         first = np.concatenate(([0.0], self._estimate, [float(self.row @ self._estimate)]))
         self._history = [first]
 
-    def __call__(self, t: float, u: FloatArray) -> float:
-        """Measure ``y = u_x(0, t)`` in the state given, advance the estimate, return ``U(t)``."""
+    def _check_next_time(self, t: float) -> None:
+        """Refuse a call at any time but the next step's (a different ``dt``, a skipped step)."""
         step = self._step + 1
         if abs(t - step * self.dt) > 1e-9 * max(1.0, t):
             raise ValueError(
                 f"the observer expects the next step t = {step * self.dt:.6g}, got t = {t:.6g}"
                 " (same dt as the simulation? call reset() to start over)"
             )
+
+    def __call__(self, t: float, u: FloatArray) -> float:
+        """Measure ``y = u_x(0, t)`` in the state given, advance the estimate, return ``U(t)``."""
+        self._check_next_time(t)
         y_new = float(boundary_flux(u, self.h))
         y_old = y_new if self._measurement is None else self._measurement
         v, p, dt = self._estimate, self._injection, self.dt
@@ -236,7 +240,7 @@ class RdObserver:
             rhs = v + 0.5 * dt * (self._generator @ v) + 0.5 * dt * p * (y_old + y_new)
             new = lu_solve(self._half, rhs)
         control = float(self.row @ new)
-        self._estimate, self._measurement, self._step = new, y_new, step
+        self._estimate, self._measurement, self._step = new, y_new, self._step + 1
         self._history.append(np.concatenate(([0.0], new, [control])))
         return control
 
@@ -314,12 +318,7 @@ class RdCollocatedObserver(RdObserver):
 
     def __call__(self, t: float, u: FloatArray) -> float:
         """Advance the estimate with the readings so far and return ``U(t)``."""
-        step = self._step + 1
-        if abs(t - step * self.dt) > 1e-9 * max(1.0, t):
-            raise ValueError(
-                f"the observer expects the next step t = {step * self.dt:.6g}, got t = {t:.6g}"
-                " (same dt as the simulation? call reset() to start over)"
-            )
+        self._check_next_time(t)
         if len(self._readings) == 0:
             raise ValueError("no measurement read yet: call observe(t, u) with the state at t")
         v, p, dt = self._estimate, self._injection, self.dt
@@ -331,6 +330,6 @@ class RdCollocatedObserver(RdObserver):
             rhs = v + 0.5 * dt * (self._generator @ v) + dt * p * self._reading_at(0.5)
             new = lu_solve(self._half, rhs)
         control = float(self.row @ new)
-        self._estimate, self._step = new, step
+        self._estimate, self._step = new, self._step + 1
         self._history.append(np.concatenate(([0.0], new, [control])))
         return control
