@@ -9,7 +9,10 @@ held-out family) and each ``n`` in 101, 201, 401, one thread, side by side in on
   points;
 * ``matched solver``: the same solver on the coarsest grid of :data:`LADDER` whose gains,
   interpolated to the ``n`` points by a cubic spline, are at least as accurate as the
-  network's there (the fairest "best solver": no finer grid than the accuracy asks for).
+  network's there (no finer grid than the accuracy asks for);
+* ``matched extrapolated solver``: the solver on the coarsest pair ``m``, ``(m + 1) / 2`` of
+  :data:`LADDER` whose Richardson extrapolation, interpolated the same way, is at least as
+  accurate as the network's (what the network's own check computes, on its pair).
 
 Errors are relative L2 errors of the gain pair against the Richardson extrapolation of the
 solver on ``2 (n - 1) + 1`` and ``n`` points (fourth order). Times are medians of calls taken
@@ -73,6 +76,31 @@ def matched(plant: dict, points: int, x: np.ndarray) -> np.ndarray:
     return CubicSpline(coarse, gains(resample(plant, coarse), coarse), axis=-1)(x)
 
 
+def extrapolated(plant: dict, points: int, x: np.ndarray) -> np.ndarray:
+    """The solver on ``points`` and ``(points + 1) / 2`` points, extrapolated on the finer
+    grid (the coarser's gains by a spline there), then interpolated to ``x``."""
+    fine_grid = np.linspace(0.0, 1.0, points)
+    fine = gains(resample(plant, fine_grid), fine_grid)
+    coarse = matched(plant, (points + 1) // 2, fine_grid)
+    return CubicSpline(fine_grid, fine + (fine - coarse) / 3, axis=-1)(x)
+
+
+def coarsest(method, plant: dict, x: np.ndarray, reference: np.ndarray, error: float,
+             ladder) -> tuple[int | None, float | None]:
+    """The coarsest grid of ``ladder`` on which ``method`` is at least as accurate as
+    ``error``, and its error there."""
+    solver_error = None
+    for candidate in ladder:
+        try:
+            attempt = method(plant, candidate, x)
+        except ValueError:  # a grid too coarse for the couplings
+            continue
+        solver_error = float(pair_errors(attempt[None], reference[None])[0])
+        if solver_error <= error:
+            return candidate, solver_error
+    return None, solver_error
+
+
 def main(quick: bool) -> None:
     torch.set_num_threads(1)
     op = load_pretrained("coeffs_to_gain2x2")
@@ -86,16 +114,10 @@ def main(quick: bool) -> None:
             reference = (4 * gains(plant_fine, fine)[:, ::2] - gains(plant, x)) / 3
             answer = np.stack(op(**plant, check=False))
             error = float(pair_errors(answer[None], reference[None])[0])
-            points, solver_error = None, None
-            for candidate in LADDER:
-                try:
-                    attempt = matched(plant, candidate, x)
-                except ValueError:  # a grid too coarse for the couplings
-                    continue
-                solver_error = float(pair_errors(attempt[None], reference[None])[0])
-                if solver_error <= error:
-                    points = candidate
-                    break
+            points, solver_error = coarsest(matched, plant, x, reference, error, LADDER)
+            pair_ladder = [m for m in LADDER if m % 2 == 1 and m >= 9]
+            pair_points, pair_error = coarsest(extrapolated, plant, x, reference, error,
+                                               pair_ladder)
             at_n = float(pair_errors(gains(plant, x)[None], reference[None])[0])
             works = {
                 "network": lambda p=plant: op(**p, check=False),
@@ -104,20 +126,25 @@ def main(quick: bool) -> None:
             }
             if points is not None:
                 works["matched solver"] = lambda p=plant, m=points, x=x: matched(p, m, x)
+            if pair_points is not None:
+                works["matched extrapolated solver"] = (
+                    lambda p=plant, m=pair_points, x=x: extrapolated(p, m, x)
+                )
             seconds = alternate_seconds(works, repeats)
             for task, value in seconds.items():
                 rows.append({
                     "task": task,
                     "plant": name,
                     "n": n,
-                    "points": {"matched solver": points, "solver at n": n}.get(task),
+                    "points": {"matched solver": points, "solver at n": n,
+                               "matched extrapolated solver": pair_points}.get(task),
                     "seconds": value,
-                    "error": {"matched solver": solver_error, "solver at n": at_n}.get(
-                        task, error
-                    ),
+                    "error": {"matched solver": solver_error, "solver at n": at_n,
+                              "matched extrapolated solver": pair_error}.get(task, error),
                     "load": os.getloadavg()[0],
                 })
-            print(f"n = {n}, {name}: network error {error:.2e}, matched grid {points}")
+            print(f"n = {n}, {name}: network error {error:.2e}, matched grid {points}, "
+                  f"matched pair {pair_points}")
     print_table(rows)
     print("wrote", write_results("operators_2x2", rows, quick))
 

@@ -40,7 +40,7 @@ def kernels_op():
 
 @pytest.fixture(scope="module")
 def held_out():
-    return {f: label_2x2(held_out_2x2(LABEL_X, f, 4, 500 + k)) for k, f in
+    return {f: label_2x2(held_out_2x2(LABEL_X, f, 10, 500 + k)) for k, f in
             enumerate(HELD_OUT_2X2)}
 
 
@@ -58,24 +58,68 @@ def test_the_records_say_what_was_measured(gains_op, kernels_op) -> None:
         assert all(labels[f] <= 0.1 * families[f]["mean"] for f in families), labels
         assert op.metadata["ball"] == BALL_2X2
         assert op.metadata["train_cpu_seconds"] <= 600
+    # the kernels' run-time check reports at most one answer in fifty of any set
+    check = kernels_op.metadata["residual_check"]
+    assert sorted(check) == sorted(["test", *HELD_OUT_2X2])
+    assert all(v["reported_share"] <= 0.02 for v in check.values()), check
+
+
+@pytest.mark.parametrize("family", HELD_OUT_2X2)
+def test_the_networks_improve_on_the_coarse_solve_they_correct(
+    gains_op, kernels_op, held_out, family
+) -> None:
+    """On the median plant of every family the gains are at least a fifth more accurate
+    than the coarse solve alone; the kernels within a quarter of it (they gain little)."""
+    labels = held_out[family]
+    p = labels.plants
+    guess = ck.guess_of(labels)
+    rows, cols = np.tril_indices(ck.KERNEL_POINTS)
+    exact_kernels = labels.kernels[..., rows, cols].astype(float)
+    coarse = (ck.pair_errors(guess.prolonged_gains(ck.GAIN_POINTS), labels.gains),
+              ck.pair_errors(guess.prolonged_kernels(ck.KERNEL_POINTS)[..., rows, cols],
+                             exact_kernels))
+    K, L = gains_op(*_args(p, 2), check=False)
+    learned_gains = ck.pair_errors(np.stack([K, L], axis=1), labels.gains)
+    K, L = kernels_op(*_args(p, 4), check=False)
+    learned_kernels = ck.pair_errors(np.stack([K, L], axis=1)[..., rows, cols], exact_kernels)
+    assert np.median(coarse[0] / learned_gains) >= 1.2, (learned_gains, coarse[0])
+    assert 0.75 <= np.median(coarse[1] / learned_kernels) <= 1.35, (learned_kernels, coarse[1])
+
+
+def test_correct_answers_pass_their_checks(gains_op, kernels_op, held_out) -> None:
+    """On the held-out plants the gains' check reports none, the kernels' check at most one
+    answer in twenty (the record: one in a hundred on two families)."""
+    reported = {"gains": 0, "kernels": 0}
+    total = 0
+    for labels in held_out.values():
+        total += len(labels.plants)
+        for name, op, step in (("gains", gains_op, 2), ("kernels", kernels_op, 4)):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                op(*_args(labels.plants, step))
+            for warning in caught:
+                assert issubclass(warning.category, UntrustedKernelWarning)
+                reported[name] += int(str(warning.message).split(": ")[1].split(" of ")[0])
+    assert reported["gains"] == 0 and reported["kernels"] <= total / 20, reported
 
 
 @pytest.mark.parametrize("family", HELD_OUT_2X2)
 def test_held_out_errors_of_both_operators(gains_op, kernels_op, held_out, family) -> None:
-    """Fresh plants of each family, within one and a half times the recorded largest error
-    of that family (the records hold the errors of 100 plants per family)."""
+    """Fresh plants of each family: below 1e-2 on average, the largest within three times
+    the recorded largest error of that family (the records hold 100 plants per family, the
+    maxima of samples of 10 and of 100 scatter)."""
     labels = held_out[family]
     # the gains on the labels' grid of 101 points, the kernels on that of 51
     K, L = gains_op(*_args(labels.plants, 2), check=False)
     gains = ck.pair_errors(np.stack([K, L], axis=1), labels.gains)
-    bound = 1.5 * gains_op.metadata["held_out_families"][family]["max"]
-    assert gains.max() <= bound, (gains, bound)
+    bound = 3 * gains_op.metadata["held_out_families"][family]["max"]
+    assert gains.max() <= bound and gains.mean() <= 1e-2, (gains, bound)
     K, L = kernels_op(*_args(labels.plants, 4), check=False)
     rows, cols = np.tril_indices(ck.KERNEL_POINTS)
     answer = np.stack([K, L], axis=1)[..., rows, cols]
     kernels = ck.pair_errors(answer, labels.kernels[..., rows, cols].astype(float))
-    bound = 1.5 * kernels_op.metadata["held_out_families"][family]["max"]
-    assert kernels.max() <= bound, (kernels, bound)
+    bound = 3 * kernels_op.metadata["held_out_families"][family]["max"]
+    assert kernels.max() <= bound and kernels.mean() <= 1e-2, (kernels, bound)
 
 
 @pytest.mark.parametrize("n", [21, 101, 401])
@@ -105,15 +149,15 @@ def test_the_kernels_on_another_grid_and_scale_free(kernels_op) -> None:
 
 
 def _corrupt(op, monkeypatch, factor: float) -> None:
-    original = op.evaluate
+    original = op.evaluate_with_context
 
     def corrupted(inputs):
-        answer = original(inputs)
+        answer, context = original(inputs)
         n = answer.shape[2]
         bump = np.exp(-0.5 * ((np.linspace(0, 1, n) - 0.5) / 0.05) ** 2)
-        return answer * (1 + factor * bump)
+        return answer * (1 + factor * bump), context
 
-    monkeypatch.setattr(op, "evaluate", corrupted)
+    monkeypatch.setattr(op, "evaluate_with_context", corrupted)
 
 
 @pytest.mark.parametrize("name", ["coeffs_to_gain2x2", "coeffs_to_k2x2"])

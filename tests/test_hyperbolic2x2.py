@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
@@ -269,6 +269,39 @@ def test_bad_grids_methods_steps_and_sizes_are_refused() -> None:
         nb.solve_2x2_kernels(np.broadcast_to(1.0, (5_000_000, 21)), 1 + X21, X21, X21, 1.0, X21)
     with pytest.raises(ValueError, match="K_vu must be square"):
         nb.gain_2x2(np.ones((3, 4)), np.ones((3, 4)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    scales=st.lists(st.floats(0.0, 4.0, allow_nan=False), min_size=1, max_size=4),
+    slow=st.floats(0.2, 1.0),
+)
+@example(scales=[1.0, 3.0], slow=0.5)  # each alone is marched; the pair was once refused
+def test_a_batch_is_refused_exactly_when_one_of_its_plants_is(scales, slow) -> None:
+    """The implicit step's bound holds plant by plant: a batch mixing a slow plant and a
+    strongly coupled one is marched if each of them alone is."""
+    args = arguments()
+    count = len(scales)
+    mu = np.stack([np.asarray(args["mu"]) * (slow if k == 0 else 1.0) for k in range(count)])
+    c2 = np.stack([np.asarray(args["c2"]) * s for s in scales])
+    batch = {**args, "mu": mu, "c2": c2, "q": np.full(count, args["q"])}
+
+    def refused(**plant) -> bool:
+        try:
+            nb.solve_2x2_kernels(**plant, gains_only=True, estimate=False)
+        except ValueError as error:
+            assert "too coarse" in str(error)
+            return True
+        return False
+
+    alone = [refused(**{**batch, "mu": mu[k], "c2": c2[k], "q": args["q"]})
+             for k in range(count)]
+    assert refused(**batch) == any(alone)
+    if not any(alone):
+        together = nb.solve_2x2_kernels(**batch, gains_only=True, estimate=False)[0]
+        first = nb.solve_2x2_kernels(**{**batch, "mu": mu[0], "c2": c2[0], "q": args["q"]},
+                                     gains_only=True, estimate=False)[0]
+        np.testing.assert_allclose(together[0], first, rtol=1e-12, atol=1e-14)
 
 
 # --- the march against the reference march it replaced ---------------------------------------

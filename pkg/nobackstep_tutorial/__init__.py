@@ -57,6 +57,7 @@ from .hyperbolic2x2.observer import (
     simulate_2x2_output_feedback,
     solve_2x2_observer_kernels,
 )
+from .hyperbolic2x2.robustness import gain_error_norm, gain_margin_2x2, window_gain_2x2
 from .hyperbolic2x2.simulate import Trajectory2x2, kernel_controller_2x2, simulate_2x2
 from .pide.ball import PidePlantSample, pide_ball_functions, pide_held_out_functions
 from .pide.check import pide_kernel_residual, pide_relative_residual
@@ -232,6 +233,8 @@ __all__ = [
     "fit_kernel_operator",
     "fit_omega",
     "gain_2x2",
+    "gain_error_norm",
+    "gain_margin_2x2",
     "held_out_dataset",
     "held_out_functions",
     "inverse_kernel",
@@ -299,6 +302,7 @@ __all__ = [
     "target_state",
     "train_network",
     "triangle_relative_l2",
+    "window_gain_2x2",
     "zero_frequency_margin",
 ]
 

@@ -8,10 +8,12 @@ trapezoid-rule convolution ``(a * b)(x) = integral_0^x a(x - y) b(y) dy``.
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.interpolate import CubicSpline
 
 from .validation import FloatArray, as_real_array, check_allocation, real_number, whole_number
 
@@ -248,3 +250,29 @@ def convolve(a: FloatArray, b: FloatArray, h: float) -> FloatArray:
     full = causal_product(a, b)
     ends = 0.5 * (a * b[..., :1] + a[..., :1] * b)
     return h * (full - ends)
+
+
+#: Largest grid for which :func:`spline_matrix` keeps its matrices.
+SPLINE_MATRIX_POINTS = 1001
+
+
+@functools.lru_cache(maxsize=16)
+def _spline_matrix(m: int, n: int, nu: int) -> FloatArray:
+    values = CubicSpline(np.linspace(0.0, 1.0, m), np.eye(m), axis=0)(np.linspace(0.0, 1.0, n), nu)
+    values.flags.writeable = False
+    return values
+
+
+def spline_values(values: FloatArray, n: int, nu: int = 0) -> FloatArray:
+    """The not-a-knot cubic spline through ``values (..., m)`` on ``linspace(0, 1, m)``, or
+    its derivative of order ``nu``, at ``linspace(0, 1, n)``: shape ``(..., n)``.
+
+    The spline is linear in the values: for grids of at most :data:`SPLINE_MATRIX_POINTS`
+    points it is applied as a kept ``(n, m)`` matrix (one product, not a spline built per
+    call), the same numbers as :class:`scipy.interpolate.CubicSpline`'s up to rounding.
+    """
+    m = values.shape[-1]
+    if m <= SPLINE_MATRIX_POINTS and n <= SPLINE_MATRIX_POINTS:
+        return values @ _spline_matrix(m, n, nu).T
+    spline = CubicSpline(np.linspace(0.0, 1.0, m), values, axis=-1)
+    return spline(np.linspace(0.0, 1.0, n), nu)

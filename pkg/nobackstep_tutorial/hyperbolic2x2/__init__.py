@@ -6,5 +6,10 @@
 * ``simulate``: the plant, open or closed loop, on characteristics;
 * ``observer``: the observer from the measurement ``u(1, t)``, its kernels and gains, and
   the output-feedback loop;
-* ``examples``: the chapter's coefficients and the linearized Aw-Rascle-Zhang traffic model.
+* ``robustness``: the window gain of the exact closed loop, and the margin it gives learned
+  gains;
+* ``examples``: the chapter's coefficients and the linearized Aw-Rascle-Zhang traffic model;
+* ``ball``: the ball of normalized plants the learned operators are trained on, its held-out
+  families and labels;
+* ``coarse``: the coarse solves the learned operators correct.
 """

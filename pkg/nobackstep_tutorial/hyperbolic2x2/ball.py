@@ -26,13 +26,14 @@ Gaussian bumps, and linearized Aw-Rascle-Zhang traffic plants with their physica
 parameters drawn around those of :class:`~nobackstep_tutorial.hyperbolic2x2.examples`'s
 congested freeway.
 
-Labels (:func:`label_2x2`) are solved on ``LABEL_POINTS = 201`` points and restricted to the
-coarser grids the networks are trained on; their error is estimated by the same solve on
-every second point (second order: the difference over three).
+Labels (:func:`label_2x2`) are solved on ``LABEL_POINTS = 201`` points and on every second,
+fourth and eighth, extrapolated, and restricted to the coarser grids the networks are
+trained on; their error is estimated from the next extrapolations with the observed order.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -237,16 +238,21 @@ def _relative(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def label_2x2(plants: Plants2x2) -> Labels2x2:
-    """Solve the kernels of ``plants`` on their grid and on every second and fourth point.
+    """Solve the kernels of ``plants`` on their grid and on every second, fourth and eighth
+    point.
 
-    The labels are the Richardson extrapolation ``(4 K_h - K_2h) / 3`` of the two finer
-    solves, on every second point; their error is estimated by the difference from the
-    extrapolation of the two coarser ones (``K_2h``, ``K_4h``), an overestimate: that
-    extrapolation is on a grid twice as coarse.
+    The labels are the Richardson extrapolation ``E_h = (4 K_h - K_2h) / 3`` of the two
+    finer solves, on every second point. Their error is estimated from the next two
+    extrapolations, ``E_2h`` and ``E_4h``, compared on every eighth point: with
+    ``d_1 = |E_2h - E_h|`` and ``d_2 = |E_4h - E_2h|`` the observed order is
+    ``p = log2(d_2 / d_1)``, clipped to ``[1, 4]`` (the extrapolation is fourth order
+    where the kernels are smooth and the grids resolve them), and the error of ``E_h`` is
+    ``d_1 / (2^p - 1)``: the standard Richardson estimate, and ``d_1`` itself where no
+    order is observed.
     """
     n = plants.x.size
-    if n % 4 != 1:
-        raise ValueError(f"the plants' grid must have 4 k + 1 points, got {n}")
+    if n % 8 != 1:
+        raise ValueError(f"the plants' grid must have 8 k + 1 points, got {n}")
     m2, m4 = (n + 1) // 2, (n + 3) // 4
     gains = np.empty((len(plants), 2, m2))
     kernels = np.empty((len(plants), 2, m4, m4), np.float32)
@@ -257,11 +263,17 @@ def label_2x2(plants: Plants2x2) -> Labels2x2:
         levels = [
             np.stack(solve_2x2_kernels(p.lam[:, ::s], p.mu[:, ::s], p.c1[:, ::s], p.c2[:, ::s],
                                        p.q, plants.x[::s], estimate=False), axis=1)
-            for s in (1, 2, 4)
+            for s in (1, 2, 4, 8)
         ]
-        fine = (4 * levels[0][..., ::2, ::2] - levels[1]) / 3
-        coarse = (4 * levels[1][..., ::2, ::2] - levels[2]) / 3
+        extrapolated = [(4 * fine[..., ::2, ::2] - coarse) / 3
+                        for fine, coarse in itertools.pairwise(levels)]
+        fine = extrapolated[0]
         gains[rows] = fine[..., -1, :]
         kernels[rows] = fine[..., ::2, ::2]
-        error[rows] = _relative(np.tril(coarse), np.tril(fine[..., ::2, ::2]))
+        on_eighth = [e[..., :: 4 // 2**k, :: 4 // 2**k] for k, e in enumerate(extrapolated)]
+        first = _relative(np.tril(on_eighth[1]), np.tril(on_eighth[0]))
+        second = _relative(np.tril(on_eighth[2]), np.tril(on_eighth[1]))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            order = np.clip(np.nan_to_num(np.log2(second / first), nan=1.0), 1.0, 4.0)
+        error[rows] = first / (2.0**order - 1)
     return Labels2x2(plants, gains, kernels, error)

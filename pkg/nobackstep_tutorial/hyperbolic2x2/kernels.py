@@ -50,9 +50,8 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.interpolate import CubicSpline
 
-from ..grids import FloatArray, check_grid, check_values, integrate
+from ..grids import FloatArray, check_grid, check_values, integrate, spline_values
 from ..resolution import coarse_points, relative_change, warn_if_unresolved
 from ..validation import as_real_array, check_allocation
 from .march import GoursatSystem, solve_goursat
@@ -149,8 +148,9 @@ def interpolate(values: FloatArray, t: FloatArray) -> FloatArray:
 
 
 def derivative(values: FloatArray, x: FloatArray) -> FloatArray:
-    """The derivative of the cubic spline through ``values (..., n)`` at the grid points."""
-    return CubicSpline(x, values, axis=-1)(x, 1)
+    """The derivative of the cubic spline through ``values (..., n)`` at the grid points
+    ``x = linspace(0, 1, n)`` (:func:`~nobackstep_tutorial.grids.spline_values`)."""
+    return spline_values(values, x.size, 1)
 
 
 def controller_system(c: Coefficients2x2, x: FloatArray) -> GoursatSystem:
@@ -171,11 +171,12 @@ def controller_system(c: Coefficients2x2, x: FloatArray) -> GoursatSystem:
     )
 
 
-def _step_weight(system: GoursatSystem, h: float) -> float:
-    """``h / min(s1)`` times the largest source coefficient: the implicit steps' weight."""
+def _step_weight(system: GoursatSystem, h: float) -> FloatArray:
+    """``h / min(s1)`` times the largest source coefficient, per plant ``(B,)``: the
+    implicit steps' weight (each plant of a batch is marched on its own)."""
     sources = [system.a11 + system.b11, system.b12, system.b21, system.a22 + system.b22]
-    largest = max(float(np.max(np.abs(s), initial=0.0)) for s in sources)
-    return h / float(np.min(system.s1)) * largest
+    largest = np.max([np.max(np.abs(s), axis=-1, initial=0.0) for s in sources], axis=0)
+    return h / np.min(system.s1, axis=-1) * largest
 
 
 def check_system_size(count: int, n: int, what: str) -> None:
@@ -186,13 +187,18 @@ def check_system_size(count: int, n: int, what: str) -> None:
 
 
 def _check_step(system: GoursatSystem, h: float, grid: FloatArray) -> None:
-    weight = _step_weight(system, h)
-    if weight > MAX_STEP_WEIGHT:
-        needed = int(np.ceil((grid.size - 1) * weight / MAX_STEP_WEIGHT)) + 1
-        raise ValueError(
-            f"the grid is too coarse for these coefficients: h / min(speed) times the largest "
-            f"coupling is {weight:.3g} > {MAX_STEP_WEIGHT}; use at least n = {needed} points"
-        )
+    weights = _step_weight(system, h)
+    if np.all(weights <= MAX_STEP_WEIGHT):
+        return
+    worst = int(np.argmax(weights))
+    weight = float(weights[worst])
+    needed = int(np.ceil((grid.size - 1) * weight / MAX_STEP_WEIGHT)) + 1
+    which = f" (plant {worst} of the batch)" if weights.size > 1 else ""
+    raise ValueError(
+        f"the grid is too coarse for these coefficients{which}: h / min(speed) times the "
+        f"largest coupling is {weight:.3g} > {MAX_STEP_WEIGHT}; use at least n = {needed} "
+        "points"
+    )
 
 
 def solve_2x2_kernels(
@@ -279,7 +285,8 @@ def _estimate(
     L: FloatArray,
     what: str,
 ) -> None:
-    if not coarse_points(grid.size, MIN_POINTS) or _step_weight(system, 2 * h) > MAX_STEP_WEIGHT:
+    too_coarse = np.any(_step_weight(system, 2 * h) > MAX_STEP_WEIGHT)
+    if not coarse_points(grid.size, MIN_POINTS) or too_coarse:
         return
     coarse = GoursatSystem(
         *(

@@ -22,6 +22,7 @@ import torch
 from scipy.interpolate import CubicSpline
 from torch import nn
 
+from ..hyperbolic2x2.coarse import CoarseGuess
 from .networks import DeepONet, FourierFeatures, saveable
 
 
@@ -56,6 +57,13 @@ class Coeffs2x2DeepONet(nn.Module):
         Fourier features of each location coordinate.
     activation : str
         Nonlinearity of all networks.
+    guess_points : int
+        0: the network answers alone. Otherwise it corrects the coarse solves
+        (:mod:`~nobackstep_tutorial.hyperbolic2x2.coarse`): the branch also reads the finer
+        solve's gains on ``guess_points`` points over their root mean square, and the
+        difference of the two solves' gains over its own, and the answer is the prolonged
+        finer solve plus the estimated size of its error times the network's output
+        (:meth:`compose`).
     """
 
     def __init__(
@@ -68,27 +76,69 @@ class Coeffs2x2DeepONet(nn.Module):
         latent: int = 96,
         frequencies: int = 6,
         activation: str = "silu",
+        guess_points: int = 0,
     ) -> None:
         super().__init__()
         if dimension not in (1, 2):
             raise ValueError(f"dimension must be 1 or 2, got {dimension!r}")
         if sensors < 2:
             raise ValueError(f"sensors must be at least 2, got {sensors!r}")
+        if guess_points < 0 or guess_points == 1:
+            raise ValueError(f"guess_points must be 0 or at least 2, got {guess_points!r}")
         self.sensors = int(sensors)
         self.dimension = int(dimension)
+        self.guess_points = int(guess_points)
         self.features = FourierFeatures(frequencies)
-        branch_layers = [4 * self.sensors + 1, *branch, latent]
+        branch_layers = [4 * self.sensors + 1 + 4 * self.guess_points, *branch, latent]
         trunk_layers = [self.features.output_dimension(self.dimension), *trunk, latent]
         self.vu = DeepONet(branch_layers, trunk_layers, activation)
         self.vv = DeepONet(branch_layers, trunk_layers, activation)
 
     def branch_input(
-        self, lam: np.ndarray, mu: np.ndarray, c1: np.ndarray, c2: np.ndarray, q: np.ndarray
+        self,
+        lam: np.ndarray,
+        mu: np.ndarray,
+        c1: np.ndarray,
+        c2: np.ndarray,
+        q: np.ndarray,
+        guess: CoarseGuess | None = None,
     ) -> torch.Tensor:
-        """The branch's input from normalized coefficients ``(batch, n)`` and ``q (batch,)``."""
+        """The branch's input from normalized coefficients ``(batch, n)`` and ``q (batch,)``
+        (and, for a correction network, their coarse solve)."""
         parts = [sensor_values(a, self.sensors) for a in (lam, mu, c1, c2)]
-        values = np.concatenate([*parts, np.asarray(q, float).reshape(-1, 1)], axis=1)
-        return torch.as_tensor(values, dtype=self.vu.bias.dtype)
+        parts.append(np.asarray(q, float).reshape(-1, 1))
+        if self.guess_points:
+            if guess is None:
+                raise ValueError("a correction network needs the coarse guess")
+            for values, size in ((guess.gains, guess.scale),
+                                 (guess.difference, 3 * guess.error_scale)):
+                shape = values / np.maximum(size, 1e-300)[:, None, None]
+                parts.append(sensor_values(shape, self.guess_points).reshape(len(shape), -1))
+        return torch.as_tensor(np.concatenate(parts, axis=1), dtype=self.vu.bias.dtype)
+
+    def compose(
+        self,
+        guess: CoarseGuess | None,
+        output: np.ndarray,
+        n: int,
+        first: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The answer on ``n`` points from the network's ``output`` (float64, gains
+        ``(batch, 2, n)`` or kernels ``(batch, 2, n, n)``): the output itself, or for a
+        correction network the prolonged finer coarse solve (``first``, when the caller
+        has it) plus the estimated size of its error times the output."""
+        if not self.guess_points:
+            return output
+        if guess is None:
+            raise ValueError("a correction network needs the coarse guess")
+        # [compose]
+        # the finer coarse solve on the caller's grid, plus the network's output in the
+        # unit of that solve's estimated error, sigma
+        if first is None:
+            first = guess.prolonged_gains(n) if self.dimension == 1 else guess.prolonged_kernels(n)
+        sigma = guess.error_scale.reshape(-1, *([1] * (output.ndim - 1)))
+        return first + sigma * output
+        # [end compose]
 
     def basis(self, locations: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Both trunks' outputs at ``locations (q, dimension)`` in ``[0, 1]``."""

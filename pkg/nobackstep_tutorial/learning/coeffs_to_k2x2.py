@@ -49,9 +49,18 @@ from ..hyperbolic2x2.ball import (
     label_2x2,
 )
 from ..hyperbolic2x2.check import kernel_residual_2x2
+from ..hyperbolic2x2.coarse import GUESS_POINTS, CoarseGuess, coarse_guess
 from .coeffs2x2_networks import Coeffs2x2DeepONet
 from .fit import TrainingHistory, train_cosine_lbfgs
 from .storage import count_parameters, save_pretrained, training_facts
+
+#: How much larger than the residual of the coarse solve it corrects a learned kernel
+#: pair's residual may be before the run-time check reports it
+#: (:class:`~nobackstep_tutorial.learning.operators_2x2.Kernel2x2Operator`).
+RESIDUAL_GROWTH = 2.0
+#: Relative residual below which a learned kernel pair is never reported (a coarse solve
+#: of nearly exact kernels leaves almost no residual to compare with).
+RESIDUAL_FLOOR = 1e-3
 
 N_TRAIN, N_TEST, N_HELD_OUT = 4000, 400, 100
 TRAIN_SEED, TEST_SEED, HELD_OUT_SEED = 91, 92, 93
@@ -62,12 +71,14 @@ KERNEL_POINTS = (LABEL_POINTS + 3) // 4
 RECIPES: dict[str, dict[str, Any]] = {
     "coeffs_to_gain2x2": {
         "network": {"sensors": 21, "dimension": 1, "branch": [256, 256, 256],
-                    "trunk": [128, 128], "latent": 96, "frequencies": 6},
-        "training": {"steps": 20000, "batch_size": 64, "lr": 1e-3},
+                    "trunk": [128, 128], "latent": 96, "frequencies": 6,
+                    "guess_points": GUESS_POINTS},
+        "training": {"steps": 30000, "batch_size": 64, "lr": 1e-3},
     },
     "coeffs_to_k2x2": {
         "network": {"sensors": 21, "dimension": 2, "branch": [256, 256, 256],
-                    "trunk": [128, 128], "latent": 96, "frequencies": 4},
+                    "trunk": [128, 128], "latent": 96, "frequencies": 4,
+                    "guess_points": GUESS_POINTS},
         "training": {"steps": 8000, "batch_size": 32, "lr": 1e-3},
     },
 }
@@ -126,9 +137,30 @@ def targets(labels: Labels2x2, dimension: int) -> np.ndarray:
     return labels.kernels[..., rows, cols].astype(float)
 
 
-def branch_inputs(network: Coeffs2x2DeepONet, labels: Labels2x2) -> torch.Tensor:
+def guess_of(labels: Labels2x2) -> CoarseGuess:
+    """The coarse solve of ``labels``' plants (:func:`~nobackstep_tutorial.hyperbolic2x2.
+    coarse.coarse_guess`), which the correction networks start from."""
     p = labels.plants
-    return network.branch_input(p.lam, p.mu, p.c1, p.c2, p.q)
+    return coarse_guess(p.lam, p.mu, p.c1, p.c2, p.q)
+
+
+def branch_inputs(
+    network: Coeffs2x2DeepONet, labels: Labels2x2, guess: CoarseGuess | None = None
+) -> torch.Tensor:
+    p = labels.plants
+    return network.branch_input(p.lam, p.mu, p.c1, p.c2, p.q, guess)
+
+
+def first_answer(network: Coeffs2x2DeepONet, guess: CoarseGuess) -> np.ndarray:
+    """The prolonged coarse solve at the training locations, ``(count, 2, q)``; zero for a
+    network that answers alone."""
+    count = len(guess.error_scale)
+    if network.dimension == 1:
+        zero = np.zeros((count, 2, GAIN_POINTS))
+        return network.compose(guess, zero, GAIN_POINTS)
+    rows, cols = np.tril_indices(KERNEL_POINTS)
+    zero = np.zeros((count, 2, KERNEL_POINTS, KERNEL_POINTS))
+    return network.compose(guess, zero, KERNEL_POINTS)[..., rows, cols]
 
 
 def train_2x2_operator(
@@ -153,15 +185,24 @@ def train_2x2_operator(
     labels = torch.as_tensor(targets(train, network.dimension), dtype=dtype)
     norms = labels.flatten(1).norm(dim=1)
     norms = norms.clamp_min(1e-3 * float(norms.mean()))  # no plant of vanishing kernels rules
+    guess = guess_of(train) if network.guess_points else None
+    if guess is None:
+        first = torch.zeros_like(labels)
+        scale = torch.ones(len(labels), dtype=dtype)
+    else:
+        first = torch.as_tensor(first_answer(network, guess), dtype=dtype)
+        scale = torch.as_tensor(guess.error_scale, dtype=dtype)
 
-    def loss(model: nn.Module, a: torch.Tensor, k: torch.Tensor, size: torch.Tensor):
-        error = (model(a, points) - k).flatten(1).norm(dim=1) / size
+    def loss(model: nn.Module, a: torch.Tensor, k: torch.Tensor, size: torch.Tensor,
+             start: torch.Tensor, s: torch.Tensor):
+        answer = start + s[:, None, None] * model(a, points)
+        error = (answer - k).flatten(1).norm(dim=1) / size
         return (error**2).mean()
 
     return train_cosine_lbfgs(
         network,
         loss,
-        (branch_inputs(network, train), labels, norms),
+        (branch_inputs(network, train, guess), labels, norms, first, scale),
         steps=steps,
         batch_size=batch_size,
         lr=lr,
@@ -179,12 +220,16 @@ def predict_labels(network: Coeffs2x2DeepONet, labels: Labels2x2, batch: int = 2
     n = GAIN_POINTS if network.dimension == 1 else KERNEL_POINTS
     where, _ = locations(network.dimension, n)
     network.eval()
-    inputs = branch_inputs(network, labels)
+    guess = guess_of(labels) if network.guess_points else None
+    inputs = branch_inputs(network, labels, guess)
     with torch.no_grad():
         basis = network.basis(torch.as_tensor(where, dtype=inputs.dtype))
         parts = [network(inputs[s : s + batch], basis=basis).double().numpy()
                  for s in range(0, len(inputs), batch)]
-    return np.concatenate(parts)
+    output = np.concatenate(parts)
+    if guess is None:
+        return output
+    return first_answer(network, guess) + guess.error_scale[:, None, None] * output
 
 
 def pair_errors(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -225,18 +270,24 @@ def run_recipe(name: str, data: Data2x2, seed: int = 0) -> tuple[Coeffs2x2DeepON
 # ------------------------------------------------------------------------ the trainers
 
 
-def kernel_residuals(network: Coeffs2x2DeepONet, labels: Labels2x2) -> np.ndarray:
-    """The relative residual of the network's kernels of ``labels``' plants, on the kernels'
-    training grid (:func:`~nobackstep_tutorial.hyperbolic2x2.check.kernel_residual_2x2`)."""
+def kernel_residuals(
+    network: Coeffs2x2DeepONet, labels: Labels2x2
+) -> tuple[np.ndarray, np.ndarray]:
+    """The relative residuals of the network's kernels of ``labels``' plants and of the
+    prolonged coarse solve they correct, on the kernels' training grid
+    (:func:`~nobackstep_tutorial.hyperbolic2x2.check.kernel_residual_2x2`)."""
     step = (LABEL_POINTS - 1) // (KERNEL_POINTS - 1)
     p = labels.plants
     rows, cols = np.tril_indices(KERNEL_POINTS)
-    values = predict_labels(network, labels)
-    kernels = np.zeros((len(values), 2, KERNEL_POINTS, KERNEL_POINTS))
-    kernels[..., rows, cols] = values
     coefficients = (p.lam[:, ::step], p.mu[:, ::step], p.c1[:, ::step], p.c2[:, ::step], p.q)
     grid = p.x[::step]
-    return kernel_residual_2x2(kernels[:, 0], kernels[:, 1], *coefficients, grid).relative
+    result = []
+    for values in (predict_labels(network, labels), first_answer(network, guess_of(labels))):
+        kernels = np.zeros((len(values), 2, KERNEL_POINTS, KERNEL_POINTS))
+        kernels[..., rows, cols] = values
+        result.append(kernel_residual_2x2(kernels[:, 0], kernels[:, 1], *coefficients,
+                                          grid).relative)
+    return result[0], result[1]
 
 
 def _train(name: str, kind: str, data_dir: Path | None, data: Data2x2 | None = None) -> Path:
@@ -271,12 +322,15 @@ def _train(name: str, kind: str, data_dir: Path | None, data: Data2x2 | None = N
     grid_points = GAIN_POINTS
     if kind == "kernel2x2":
         grid_points = KERNEL_POINTS
-        residual = np.concatenate(
-            [kernel_residuals(network, s) for s in (data.test, *data.held_out.values())]
-        )
-        metadata["largest_answer_residual"] = float(residual.max())
-        # the 95th percentile of the network's own answers' residuals (class notes)
-        metadata["check_tolerance"] = float(np.ceil(10 * np.percentile(residual, 95)) / 10)
+        # per set, the ratio of each answer's residual to its coarse solve's (the run-time
+        # check reports ratios above RESIDUAL_GROWTH): the largest, and the share reported
+        check = {}
+        for set_name, labels in (("test", data.test), *data.held_out.items()):
+            answer, start = kernel_residuals(network, labels)
+            ratio = answer / np.maximum(RESIDUAL_GROWTH * start, RESIDUAL_FLOOR)
+            check[set_name] = {"largest_ratio": float(ratio.max() * RESIDUAL_GROWTH),
+                               "reported_share": float(np.mean(ratio > 1))}
+        metadata["residual_check"] = check
     return save_pretrained(
         name,
         network,

@@ -18,25 +18,20 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from numpy.typing import ArrayLike
-from scipy.interpolate import CubicSpline
 
 from ..grids import FloatArray
 from ..hyperbolic2x2.ball import BALL_2X2, normalize_2x2
 from ..hyperbolic2x2.check import kernel_residual_2x2
+from ..hyperbolic2x2.coarse import CoarseGuess, coarse_guess
 from ..hyperbolic2x2.kernels import check_coefficients, solve_2x2_kernels
 from ..transport.check import POLICIES, apply_policy
 from ..validation import warn
 from .checked import CHECK_STACKLEVEL, LearnedOperator, OutOfDistributionWarning
-from .coeffs_to_k2x2 import locations, pair_errors
+from .coeffs_to_k2x2 import RESIDUAL_FLOOR, RESIDUAL_GROWTH, locations, pair_errors
 
-#: Relative residual of the kernel equations above which a learned kernel pair is reported
-#: (in normalized units; the recorded ``check_tolerance`` of ``coeffs_to_k2x2`` overrides it).
-RESIDUAL_TOLERANCE_2X2 = 0.1
 #: Relative L2 distance of learned gains from the check's reference above which they are
 #: reported, on top of the reference's own estimated error (twice the operators' target).
 GAIN_TOLERANCE_2X2 = 2e-2
-#: The check's reference of the gains: the solves on these two grids, extrapolated.
-GAIN_CHECK_POINTS = (21, 11)
 #: The smallest grid the operators answer on (that of the solver).
 MIN_POINTS_2X2 = 5
 #: Grid sizes whose trunk outputs an operator keeps.
@@ -56,27 +51,19 @@ def _grid_of(lam: ArrayLike) -> FloatArray:
 
 def reference_gains(
     lam: FloatArray, mu: FloatArray, c1: FloatArray, c2: FloatArray, q: FloatArray,
-    x: FloatArray,
+    x: FloatArray, guess: CoarseGuess | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """The gains' check reference and its estimated error, on ``x``, ``(batch, 2, n)``.
 
-    The solver on the grids of :data:`GAIN_CHECK_POINTS` (21 and 11 points), the Richardson
-    extrapolation of the two on 11 points, interpolated to ``x`` by cubic splines; its error
-    is estimated by its relative L2 distance from the finer solve alone (which is of the
-    finer solve's error, an overestimate of the extrapolation's).
+    The two coarse solves of :func:`~nobackstep_tutorial.hyperbolic2x2.coarse.coarse_guess`
+    (21 and 11 points, or finer pairs where the step bound asks; reused when ``guess`` is
+    given), extrapolated by Richardson and interpolated to ``x`` by cubic splines; its
+    error is estimated by its relative L2 distance from the finer solve alone (of the finer
+    solve's error, an overestimate of the extrapolation's).
     """
-    fine_n, coarse_n = GAIN_CHECK_POINTS
-    levels = []
-    for points in (fine_n, coarse_n):
-        grid = np.linspace(0.0, 1.0, points)
-        parts = [CubicSpline(x, a, axis=-1)(grid) for a in (lam, mu, c1, c2)]
-        levels.append(np.stack(solve_2x2_kernels(*parts, q, grid, gains_only=True,
-                                                 estimate=False), axis=1))
-    step = (fine_n - 1) // (coarse_n - 1)
-    extrapolated = (4 * levels[0][..., ::step] - levels[1]) / 3
-    error = pair_errors(levels[0][..., ::step], extrapolated)
-    reference = CubicSpline(np.linspace(0.0, 1.0, coarse_n), extrapolated, axis=-1)(x)
-    return reference, error
+    if guess is None:
+        guess = coarse_guess(lam, mu, c1, c2, q)
+    return guess.extrapolated_gains(x.size)
 
 
 @dataclass
@@ -148,9 +135,10 @@ class Coeffs2x2Operator(LearnedOperator):
                     f"{self.dtype}"
                 )
         self._warn_outside_ball(normalized, x)
-        answer = self.evaluate(normalized)
+        answer, context = self.evaluate_with_context(normalized)
         output = self.review(
-            (*raw, x), answer, check=bool(check), policy=policy, normalized=normalized
+            (*raw, x), answer, check=bool(check), policy=policy, normalized=normalized,
+            **context,
         )
         if c.batch == ():
             return output[0, 0], output[0, 1]
@@ -191,19 +179,30 @@ class Coeffs2x2Operator(LearnedOperator):
     def evaluate(self, inputs: tuple[np.ndarray, ...]) -> np.ndarray:  # type: ignore[override]
         """The network's pair on the grid of the normalized coefficients, ``(batch, 2, ...)``:
         the gains ``(batch, 2, n)`` or the kernels ``(batch, 2, n, n)``, zero above."""
+        return self.evaluate_with_context(inputs)[0]
+
+    def evaluate_with_context(  # type: ignore[override]
+        self, inputs: tuple[np.ndarray, ...]
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """:meth:`evaluate`, and the coarse solve a correction network started from
+        (``guess``, for the check; ``None`` for a network that answers alone)."""
         lam = inputs[0]
         n = lam.shape[-1]
         dimension = self.network.dimension
         where, index = locations(dimension, n)
-        with torch.no_grad():
-            sensors = self.network.branch_input(*inputs)
+        guess = coarse_guess(*inputs) if self.network.guess_points else None
+        with torch.inference_mode():
+            sensors = self.network.branch_input(*inputs, guess)
             values = self.network(sensors, basis=self._basis(n, where))
         values = values.to(torch.float64).numpy()
-        if dimension == 1:
-            return values
-        kernels = np.zeros((len(lam), 2, n, n))
-        kernels[..., index[0], index[1]] = values
-        return kernels
+        if dimension == 2:
+            square = np.zeros((len(lam), 2, n, n))
+            square[..., index[0], index[1]] = values
+            values = square
+        if guess is None:
+            return values, {}
+        first = guess.prolonged_gains(n) if dimension == 1 else guess.prolonged_kernels(n)
+        return self.network.compose(guess, values, n, first), {"guess": guess, "first": first}
 
     def _basis(self, n: int, where: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """The trunks' outputs on ``n`` points, computed once per grid size (they do not
@@ -233,20 +232,20 @@ class Kernel2x2Operator(Coeffs2x2Operator):
     is what the full-kernel theorem of Wang, Diagne and Krstic is about: with the learned
     kernels in the transformation the target system carries exactly these residuals as
     in-domain and boundary perturbations, and the closed loop stays exponentially stable
-    while they are small. An answer is reported above ``check_tolerance``, recorded with the
-    operator: the 95th percentile of the residuals of its answers on the test and held-out
-    plants, rounded up, so that its worst twentieth is reported (and, with
-    ``policy="fallback"``, replaced by the solver's kernels). The residual differentiates
-    the answer: a network's small wiggles weigh more in it than in the error itself, which
-    is why the tolerance is taken from the network's own answers and not from the solver's.
+    while they are small. The answer is the network's correction of a coarse solve
+    (:mod:`~nobackstep_tutorial.hyperbolic2x2.coarse`), and the tolerance comes from that
+    solve: the same residual of the prolonged coarse kernels, on the same grid by the same
+    differences, times
+    :data:`~nobackstep_tutorial.learning.coeffs_to_k2x2.RESIDUAL_GROWTH` (at least
+    :data:`~nobackstep_tutorial.learning.coeffs_to_k2x2.RESIDUAL_FLOOR`). What the two
+    residuals share (the differences' own error, the polynomial fit's) cancels in
+    the comparison; what is left is what the correction does to the equations. A correction
+    that is right leaves the residual about where it was; one that is wrong by more than the
+    coarse solve's own error adds a residual of its own, and the answer is reported (and,
+    with ``policy="fallback"``, replaced by the solver's kernels on the caller's grid).
     """
 
     operator_kind: ClassVar[str] = "kernel2x2"
-
-    @property
-    def residual_tolerance(self) -> float:
-        """The recorded ``check_tolerance``, else :data:`RESIDUAL_TOLERANCE_2X2`."""
-        return float(self.metadata.get("check_tolerance") or RESIDUAL_TOLERANCE_2X2)
 
     def check_answers(
         self,
@@ -254,6 +253,8 @@ class Kernel2x2Operator(Coeffs2x2Operator):
         output: np.ndarray,
         policy: str,
         normalized: tuple[np.ndarray, ...] = (),
+        guess: CoarseGuess | None = None,
+        first: np.ndarray | None = None,
         **context: Any,
     ) -> np.ndarray:
         """Report (and, as ``policy`` says, replace) the kernels whose residual is large.
@@ -264,21 +265,28 @@ class Kernel2x2Operator(Coeffs2x2Operator):
             With ``policy="raise"``, for an answer that fails the check.
         """
         x = inputs[-1]
+        if first is None:
+            guess = coarse_guess(*normalized) if guess is None else guess
+            first = guess.prolonged_kernels(x.size)
         # [kernel check]
-        # the four residuals of the kernel equations, in the unit of the mean speed,
-        # relative to the kernels' size; no solve
+        # the residuals of the kernel equations (the mean speed's unit, relative to the
+        # kernels' size) of the answer and of the coarse solve it corrects; no solve
         lam, mu, c1, c2, q = normalized
-        k_vu, k_vv = output[:, 0], output[:, 1]
-        residual = kernel_residual_2x2(k_vu, k_vv, lam, mu, c1, c2, q, x).relative
-        flagged = np.flatnonzero(~(residual <= self.residual_tolerance))
+        residual, start = (
+            kernel_residual_2x2(k[:, 0], k[:, 1], lam, mu, c1, c2, q, x).relative
+            for k in (output, first)
+        )
+        allowed = np.maximum(RESIDUAL_GROWTH * start, RESIDUAL_FLOOR)
+        flagged = np.flatnonzero(~(residual <= allowed))
         # [end kernel check]
         if flagged.size == 0:
             return output
-        worst = int(flagged[np.argmax(residual[flagged])])
+        worst = int(flagged[np.argmax(residual[flagged] / allowed[flagged])])
         message = (
             f"{self.name}: {flagged.size} of {len(output)} kernel pair(s) fail the residual "
             f"check (worst: plant {worst}, relative residual {residual[worst]:.3g} of the kernel "
-            f"equations, tolerance {self.residual_tolerance:.3g})"
+            f"equations, allowed {allowed[worst]:.3g}: {RESIDUAL_GROWTH:g} times that of the "
+            "coarse solve it corrects)"
         )
         return apply_policy(
             message, policy, output, flagged, lambda: self._solver(inputs[:-1], x, flagged),
@@ -298,14 +306,16 @@ class Gain2x2Operator(Coeffs2x2Operator):
     ``K_vv(1, 0) = q lam(0) / mu(0) K_vu(1, 0)``) are two numbers, blind to an error
     in between. What the gain-only theorem of Vazquez and Krstic needs is the size of the
     gains' error itself (it enters the closed loop as a perturbation of the boundary
-    condition ``beta(1) = 0``). So the check measures it: against the solver on 21 and on
-    11 points, extrapolated (fourth order where the kernels are smooth), interpolated to the
-    caller's grid (:func:`reference_gains`). The reference's own error is estimated by its
-    distance from the 21-point solve; an answer is reported when its relative L2 distance
-    from the reference exceeds :data:`GAIN_TOLERANCE_2X2` plus that estimate, so that a
-    correct answer is not reported for the reference's fault, and an answer off by more
-    than twice the operator's target plus the reference's error is. The reference costs two
-    coarse solves (31 rows, whatever ``n``), batched over the plants of the call.
+    condition ``beta(1) = 0``; :func:`~nobackstep_tutorial.hyperbolic2x2.robustness.
+    gain_margin_2x2` bounds it). So the check measures it: against the Richardson
+    extrapolation of the two coarse solves the answer corrects (21 and 11 points; fourth
+    order where the kernels are smooth), interpolated to the caller's grid
+    (:func:`reference_gains`). The reference's own error is estimated by that of the finer
+    solve; an answer is reported when its relative L2 distance from the reference exceeds
+    :data:`GAIN_TOLERANCE_2X2` plus that estimate, so that a correct answer is not reported
+    for the reference's fault, and an answer off by more than twice the operator's target
+    plus the reference's error is. The check reuses the answer's coarse solves: it costs
+    no solve of its own.
     """
 
     operator_kind: ClassVar[str] = "gain2x2"
@@ -316,6 +326,7 @@ class Gain2x2Operator(Coeffs2x2Operator):
         output: np.ndarray,
         policy: str,
         normalized: tuple[np.ndarray, ...] = (),
+        guess: CoarseGuess | None = None,
         **context: Any,
     ) -> np.ndarray:
         """Report (and, as ``policy`` says, replace) the gains far from their reference.
@@ -327,8 +338,9 @@ class Gain2x2Operator(Coeffs2x2Operator):
         """
         x = inputs[-1]
         # [gain check]
-        # the solver on 21 and 11 points, extrapolated, and its estimated error
-        reference, reference_error = reference_gains(*normalized, x)
+        # the coarse guess's solve and one on half its points, extrapolated, and the
+        # extrapolation's estimated error
+        reference, reference_error = reference_gains(*normalized, x, guess)
         distance = pair_errors(output, reference)
         allowed = GAIN_TOLERANCE_2X2 + reference_error
         flagged = np.flatnonzero(~(distance <= allowed))
