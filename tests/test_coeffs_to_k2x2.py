@@ -226,3 +226,17 @@ def test_guards_hold_for_any_speed_that_is_not_positive(gains_op, low, q, n) -> 
     plant["mu"][n] = low
     with pytest.raises(ValueError, match="mu"):
         gains_op(**plant)
+
+
+def test_no_coupling_into_v_gives_zero_kernels_exactly(gains_op, kernels_op) -> None:
+    """With c2 = 0 the coarse solves vanish, and so does the unit of the correction: both
+    operators return exact zeros, whatever the network's output."""
+    x = np.linspace(0.0, 1.0, 41)
+    plant = arz_coefficients(x)
+    plant["c1"] = 0.25 * (plant["lam"] + plant["mu"])  # half the mean speed
+    plant["c2"] = 0 * x
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for op in (gains_op, kernels_op):
+            K, L = op(**plant)
+            assert np.all(K == 0) and np.all(L == 0)

@@ -252,7 +252,7 @@ def convolve(a: FloatArray, b: FloatArray, h: float) -> FloatArray:
     return h * (full - ends)
 
 
-#: Largest grid for which :func:`spline_matrix` keeps its matrices.
+#: Largest grid for which :func:`spline_values` keeps its matrices.
 SPLINE_MATRIX_POINTS = 1001
 
 
@@ -269,7 +269,7 @@ def spline_values(values: FloatArray, n: int, nu: int = 0) -> FloatArray:
 
     The spline is linear in the values: for grids of at most :data:`SPLINE_MATRIX_POINTS`
     points it is applied as a kept ``(n, m)`` matrix (one product, not a spline built per
-    call), the same numbers as :class:`scipy.interpolate.CubicSpline`'s up to rounding.
+    call), the same numbers as SciPy's ``CubicSpline`` up to rounding.
     """
     m = values.shape[-1]
     if m <= SPLINE_MATRIX_POINTS and n <= SPLINE_MATRIX_POINTS:

@@ -138,8 +138,8 @@ def targets(labels: Labels2x2, dimension: int) -> np.ndarray:
 
 
 def guess_of(labels: Labels2x2) -> CoarseGuess:
-    """The coarse solve of ``labels``' plants (:func:`~nobackstep_tutorial.hyperbolic2x2.
-    coarse.coarse_guess`), which the correction networks start from."""
+    """The coarse solves of ``labels``' plants, which the correction networks start from
+    (:func:`~nobackstep_tutorial.hyperbolic2x2.coarse.coarse_guess`)."""
     p = labels.plants
     return coarse_guess(p.lam, p.mu, p.c1, p.c2, p.q)
 
@@ -233,9 +233,12 @@ def predict_labels(network: Coeffs2x2DeepONet, labels: Labels2x2, batch: int = 2
 
 
 def pair_errors(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Relative L2 error of each pair ``(batch, 2, q)``, the two kernels together."""
+    """Relative L2 error of each pair ``(batch, 2, q)``, the two kernels together: zero where
+    both vanish, infinite where only the reference does."""
     a, b = estimate.reshape(len(estimate), -1), reference.reshape(len(reference), -1)
-    return np.linalg.norm(a - b, axis=1) / np.linalg.norm(b, axis=1)
+    distance, size = np.linalg.norm(a - b, axis=1), np.linalg.norm(b, axis=1)
+    vanishing = np.where(distance == 0, 0.0, np.inf)
+    return np.divide(distance, size, out=vanishing, where=size > 0)
 
 
 def operator_errors(network: Coeffs2x2DeepONet, data: Data2x2) -> dict[str, Any]:

@@ -306,8 +306,9 @@ class Gain2x2Operator(Coeffs2x2Operator):
     ``K_vv(1, 0) = q lam(0) / mu(0) K_vu(1, 0)``) are two numbers, blind to an error
     in between. What the gain-only theorem of Vazquez and Krstic needs is the size of the
     gains' error itself (it enters the closed loop as a perturbation of the boundary
-    condition ``beta(1) = 0``; :func:`~nobackstep_tutorial.hyperbolic2x2.robustness.
-    gain_margin_2x2` bounds it). So the check measures it: against the Richardson
+    condition ``beta(1) = 0``, and
+    :func:`~nobackstep_tutorial.hyperbolic2x2.robustness.gain_margin_2x2` bounds it). So
+    the check measures it: against the Richardson
     extrapolation of the two coarse solves the answer corrects (21 and 11 points; fourth
     order where the kernels are smooth), interpolated to the caller's grid
     (:func:`reference_gains`). The reference's own error is estimated by that of the finer
