@@ -32,10 +32,10 @@ from numpy.polynomial import legendre
 from ..grids import FloatArray, spline_values
 from .kernels import (
     MAX_STEP_WEIGHT,
-    _check_step,
-    _step_weight,
     check_coefficients,
+    check_step,
     controller_system,
+    step_weights,
 )
 from .march import GoursatSystem, solve_goursat
 
@@ -146,15 +146,21 @@ def _coarse_system(
     return controller_system(check_coefficients(*parts, q, grid), grid), grid
 
 
-def _pair(coefficients: tuple[FloatArray, ...], coarse_points: int) -> GuessGroup:
-    """The solves on ``coarse_points`` and ``2 coarse_points - 1`` points (the step bound
-    checked on the coarser, the solver's ``ValueError`` where it fails)."""
-    coarse_system, coarse_grid = _coarse_system(coefficients, coarse_points)
-    _check_step(coarse_system, coarse_grid[1], coarse_grid)
-    fine_system, fine_grid = _coarse_system(coefficients, 2 * coarse_points - 1)
+def _pair(
+    coefficients: tuple[FloatArray, ...],
+    rows: np.ndarray,
+    coarse_points: int,
+    coarse: tuple[GoursatSystem, FloatArray] | None = None,
+) -> GuessGroup:
+    """The solves of the plants ``rows`` on ``coarse_points`` and ``2 coarse_points - 1``
+    points (the step bound checked on the coarser, the solver's ``ValueError`` where it
+    fails); ``coarse``: the coarser system of these plants, when the caller has it."""
+    part = tuple(a[rows] for a in coefficients)
+    coarse_system, coarse_grid = coarse or _coarse_system(part, coarse_points)
+    check_step(coarse_system, coarse_grid[1], coarse_grid)
+    fine_system, fine_grid = _coarse_system(part, 2 * coarse_points - 1)
     K, L = solve_goursat(fine_system, fine_grid, fine_grid[1], "characteristics")
     Kc, Lc = solve_goursat(coarse_system, coarse_grid, coarse_grid[1], "characteristics")
-    rows = np.arange(len(coefficients[-1]))
     return GuessGroup(rows, np.stack([K, L], axis=1), np.stack([Kc[:, -1], Lc[:, -1]], axis=1))
 
 
@@ -173,24 +179,26 @@ def coarse_guess(
     coefficients = (lam, mu, c1, c2, q)
     half = (GUESS_POINTS + 1) // 2
     system, grid = _coarse_system(coefficients, half)
-    weights = _step_weight(system, grid[1])
+    weights = step_weights(system, grid[1])
     # the weight is h times a number that hardly moves with the grid: the steps it needs
     needed = np.ceil(np.maximum(weights / MAX_STEP_WEIGHT, 1.0))
     levels = np.minimum(needed, max(1.0, (n - 1) / (GUESS_POINTS - 1))).astype(int)
     groups = []
     for level in np.unique(levels):
         rows = np.flatnonzero(levels == level)
-        part = tuple(a[rows] for a in coefficients)
         coarse_points = level * (half - 1) + 1
+        # the plants that need no finer grid reuse the system their weights came from
+        known = None
+        if level == 1:
+            known = (system.plants(rows), grid)
         while True:
             try:
-                group = _pair(part, coarse_points)
+                groups.append(_pair(coefficients, rows, coarse_points, known))
                 break
             except ValueError:  # the estimate was short by a little: one level more
                 if 2 * coarse_points - 1 > max(n, GUESS_POINTS):
                     raise
-                coarse_points += half - 1
-        groups.append(GuessGroup(rows, group.kernels, group.coarse_gains))
+                coarse_points, known = coarse_points + half - 1, None
     gains = np.empty((len(q), 2, GUESS_POINTS))
     difference = np.empty_like(gains)
     for group in groups:

@@ -171,7 +171,7 @@ def controller_system(c: Coefficients2x2, x: FloatArray) -> GoursatSystem:
     )
 
 
-def _step_weight(system: GoursatSystem, h: float) -> FloatArray:
+def step_weights(system: GoursatSystem, h: float) -> FloatArray:
     """``h / min(s1)`` times the largest source coefficient, per plant ``(B,)``: the
     implicit steps' weight (each plant of a batch is marched on its own)."""
     sources = [system.a11 + system.b11, system.b12, system.b21, system.a22 + system.b22]
@@ -186,8 +186,11 @@ def check_system_size(count: int, n: int, what: str) -> None:
     )
 
 
-def _check_step(system: GoursatSystem, h: float, grid: FloatArray) -> None:
-    weights = _step_weight(system, h)
+def check_step(system: GoursatSystem, h: float, grid: FloatArray) -> None:
+    """Refuse a grid on which the implicit steps' weight (:func:`step_weights`) exceeds
+    ``MAX_STEP_WEIGHT`` for a plant of the batch, naming the plant and the grid it
+    needs."""
+    weights = step_weights(system, h)
     if np.all(weights <= MAX_STEP_WEIGHT):
         return
     worst = int(np.argmax(weights))
@@ -266,7 +269,7 @@ def solve_2x2_kernels(
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS_2X2)}")
     check_system_size(c.lam.shape[0], grid.size, "the 2x2 kernels")
     system = controller_system(c, grid)
-    _check_step(system, h, grid)
+    check_step(system, h, grid)
     K, L = solve_goursat(system, grid, h, method)  # (B, n, n), views of the march's storage
     if estimate:
         _estimate(system, grid, h, method, K, L, "2x2 kernel")
@@ -285,7 +288,7 @@ def _estimate(
     L: FloatArray,
     what: str,
 ) -> None:
-    too_coarse = np.any(_step_weight(system, 2 * h) > MAX_STEP_WEIGHT)
+    too_coarse = np.any(step_weights(system, 2 * h) > MAX_STEP_WEIGHT)
     if not coarse_points(grid.size, MIN_POINTS) or too_coarse:
         return
     coarse = GoursatSystem(

@@ -44,6 +44,10 @@ class GoursatSystem:
     kd: FloatArray
     r: FloatArray
 
+    def plants(self, rows: slice | np.ndarray) -> GoursatSystem:
+        """The system of the plants ``rows`` of the batch (every field's first axis)."""
+        return GoursatSystem(*(getattr(self, name)[rows] for name in self.__dataclass_fields__))
+
 
 # Above this size of the precomputed plan (bytes per chunk of the batch), a batch is marched in
 # chunks: the plan holds about 400 n^2 bytes per plant.
@@ -442,8 +446,6 @@ def solve_goursat(
         return _solve_part(system, x, h, method)
     K, L = np.empty((count, n, n)), np.empty((count, n, n))
     for first in range(0, count, chunk):
-        part = GoursatSystem(
-            *(getattr(system, name)[first : first + chunk] for name in system.__dataclass_fields__)
-        )
+        part = system.plants(slice(first, first + chunk))
         K[first : first + chunk], L[first : first + chunk] = _solve_part(part, x, h, method)
     return K, L

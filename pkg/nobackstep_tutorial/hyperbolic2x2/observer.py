@@ -33,8 +33,8 @@ from .kernels import (
     MIN_POINTS,
     Coefficients2x2,
     Method2x2,
-    _check_step,
     check_coefficients,
+    check_step,
     check_system_size,
     derivative,
 )
@@ -86,7 +86,7 @@ def solve_2x2_observer_kernels(
     c = check_coefficients(lam, mu, c1, c2, q, grid)
     check_system_size(c.lam.shape[0], grid.size, "the 2x2 observer kernels")
     system = observer_system(c, grid)
-    _check_step(system, h, grid)
+    check_step(system, h, grid)
     R_swapped, P_swapped = solve_goursat(system, grid, h, method)
     shape = (*c.batch, grid.size, grid.size)
     return (P_swapped.swapaxes(-1, -2).reshape(shape), R_swapped.swapaxes(-1, -2).reshape(shape))
@@ -169,10 +169,10 @@ def simulate_2x2_output_feedback(
         new_ev = base_v + measured * unit_v
         boundary = inputs[k]
         new_u, new_v = plant.step(traj["u"][k], traj["v"][k], boundary)
-        for _ in range(2):
-            updated = controller(new_u - new_eu, new_v - new_ev)
-            new_u[-1] += plant.half * plant.c1[-1] * (updated - boundary)
-            new_v[-1] = boundary = updated
+        boundary = plant.settle(
+            new_u, new_v, boundary,
+            lambda u, v, eu=new_eu, ev=new_ev: controller(u - eu, v - ev),
+        )
         traj["u"][k + 1], traj["v"][k + 1] = new_u, new_v
         traj["eu"][k + 1], traj["ev"][k + 1] = new_eu, new_ev
         inputs[k + 1] = boundary

@@ -80,12 +80,11 @@ def window_operator_2x2(
     responses = np.empty((steps, 2 * grid.size))
     boundary = 0.0
     for k in range(steps):
-        pulse = 1.0 if k == 0 else 0.0
+        pulse = 1.0 if k == 0 else 0.0  # one unit sample of the input, at the first step
         u, v = scheme.step(u, v, boundary)
-        for _ in range(2):  # the feedback of the new state, as in simulate_2x2
-            updated = float(integrate(gain_u * u + gain_v * v, h)) + pulse
-            u[-1] += scheme.half * scheme.c1[-1] * (updated - boundary)
-            v[-1] = boundary = updated
+        boundary = scheme.settle(
+            u, v, boundary, lambda a, b, p=pulse: float(integrate(gain_u * a + gain_v * b, h)) + p
+        )
         responses[k] = np.concatenate([u, v])
     weights = np.sqrt(np.tile(trapezoid_weights(grid.size, h), 2))
     # column j: the state at t_F for a unit sample at step j + 1 (time invariance)

@@ -131,6 +131,22 @@ class Scheme2x2:
         # [end time step]
         return new_u, new_v
 
+    def settle(
+        self,
+        new_u: FloatArray,
+        new_v: FloatArray,
+        boundary: float,
+        feedback: Callable[[FloatArray, FloatArray], float],
+    ) -> float:
+        """Settle ``v(1) = feedback(u, v)`` on a new state made with ``v(1) = boundary``, in
+        place, and return it. The feedback depends on the new state only through its last
+        point, with a weight of order ``h``: two fixed-point passes settle it."""
+        for _ in range(2):
+            updated = feedback(new_u, new_v)
+            new_u[-1] += self.half * self.c1[-1] * (updated - boundary)
+            new_v[-1] = boundary = updated
+        return boundary
+
 
 def prepare_run(
     lam: ArrayLike,
@@ -230,11 +246,8 @@ def simulate_2x2(
     for k in range(steps):
         boundary = inputs[k]
         new_u, new_v = scheme.step(u_traj[k], v_traj[k], boundary)
-        if controller is not None:  # U depends on the new state's last point only: settle it
-            for _ in range(2):
-                updated = controller(new_u, new_v)
-                new_u[-1] += scheme.half * scheme.c1[-1] * (updated - boundary)
-                new_v[-1] = boundary = updated
+        if controller is not None:
+            boundary = scheme.settle(new_u, new_v, boundary, controller)
         u_traj[k + 1], v_traj[k + 1], inputs[k + 1] = new_u, new_v, boundary
     times = step * np.arange(steps + 1)
     return Trajectory2x2(times, grid, u_traj, v_traj, inputs)

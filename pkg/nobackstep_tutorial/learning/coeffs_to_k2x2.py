@@ -152,15 +152,12 @@ def branch_inputs(
 
 
 def first_answer(network: Coeffs2x2DeepONet, guess: CoarseGuess) -> np.ndarray:
-    """The prolonged coarse solve at the training locations, ``(count, 2, q)``; zero for a
-    network that answers alone."""
-    count = len(guess.error_scale)
+    """The prolonged finer coarse solve at the training locations, ``(count, 2, q)``: what
+    a correction network's output is added to."""
     if network.dimension == 1:
-        zero = np.zeros((count, 2, GAIN_POINTS))
-        return network.compose(guess, zero, GAIN_POINTS)
+        return guess.prolonged_gains(GAIN_POINTS)
     rows, cols = np.tril_indices(KERNEL_POINTS)
-    zero = np.zeros((count, 2, KERNEL_POINTS, KERNEL_POINTS))
-    return network.compose(guess, zero, KERNEL_POINTS)[..., rows, cols]
+    return guess.prolonged_kernels(KERNEL_POINTS)[..., rows, cols]
 
 
 def train_2x2_operator(
